@@ -1,0 +1,3 @@
+# The paper's forward push model applied to the height map: the fast world for tests.
+_target_: sandsim.backends.push_model.PushModelWorld
+keep_lateral: true   # pushed cells keep their lateral offset (true) or all end at X_end

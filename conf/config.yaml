@@ -1,0 +1,30 @@
+# sandsim's root config. Compose with: python -m sandsim +task=<name> planner=<name> [init=..] [backend=..]
+defaults:
+  - init: blob1
+  - planner: ours
+  - backend: push_model
+  - _self_
+
+seed: 0             # seeds the initial distribution, the target and the planner's sampling
+sweeps: null        # null: the paper's budget (30 for blob1/blob2/gaussian, 50 for blob4/uniform/letters)
+volume_m3: 1.0e-3   # bulk volume of material laid out by the initial distribution, m^3 (1 litre)
+progress: true      # a progress bar over the sweeps
+
+workspace:
+  size_m: [0.5, 0.5]     # the paper's 0.5 m x 0.5 m workspace
+  resolution_m: 0.02     # the paper's 2 cm height map
+  origin_m: [0.0, 0.0]   # table frame: origin at the workspace's lower-left corner
+
+metrics:
+  iou_threshold_m: 0.002 # a cell is occupied when its height exceeds this (see planners.metrics)
+
+callbacks: {}            # loggers, each {_target_: ...}
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${oc.select:task.name,no-task}_${planner.name}_${init.name}_s${seed}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${oc.select:task.name,no-task}_${planner.name}_${init.name}_s${seed}

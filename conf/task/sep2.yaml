@@ -1,0 +1,8 @@
+# SEP-2: 2 equal, non-overlapping disks at seeded random centres.
+_target_: sandsim.tasks.Separate
+name: sep2
+n: 2
+radius_m: 0.065
+gap_m: 0.04          # smallest gap between disks, m
+margin_m: 0.02
+seed: null

@@ -1,0 +1,8 @@
+# SEP-4: 4 equal, non-overlapping disks at seeded random centres.
+_target_: sandsim.tasks.Separate
+name: sep4
+n: 4
+radius_m: 0.05
+gap_m: 0.04          # smallest gap between disks, m
+margin_m: 0.02
+seed: null

@@ -1,0 +1,1 @@
+"""Hardware backend: Franka robots, trajectories and real depth sensors (vendor SDKs imported lazily)."""

@@ -1,0 +1,23 @@
+"""sandsim's planners: optimal transport on height maps and sweep planning (numpy only, no Taichi).
+
+Usable as a library without the simulator::
+
+    from planners import HeightMap, OursPlanner
+    sweep = OursPlanner()(current, target, np.random.default_rng(0))
+"""
+
+from planners.base import Planner, PlannerError, TargetReached
+from planners.baselines import DiffMapPlanner, MaxOTPlanner
+from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, Grid, HeightMap, Sweep
+from planners.metrics import DEFAULT_IOU_THRESHOLD_M, emd_mm, iou
+from planners.ot import SOLVERS, TransportPlan, emd_m, transport_plan
+from planners.ours import OursPlanner, score_sweeps
+from planners.push_model import predicted_ends_m, push
+
+__all__ = [
+    "Grid", "HeightMap", "Sweep", "EmptyHeightMapError", "DEFAULT_SPATULA_WIDTH_M",
+    "TransportPlan", "transport_plan", "emd_m", "SOLVERS",
+    "emd_mm", "iou", "DEFAULT_IOU_THRESHOLD_M",
+    "Planner", "PlannerError", "TargetReached", "OursPlanner", "MaxOTPlanner", "DiffMapPlanner",
+    "score_sweeps", "push", "predicted_ends_m",
+]

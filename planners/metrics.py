@@ -1,0 +1,37 @@
+"""Episode metrics: EMD (W1, in mm) and IoU of occupancy masks (paper Sec. IV-E).
+
+* ``emd_mm``: W1 between the normalised current and target maps with Euclidean ground cost in metres
+  (eq. 4 with p = 1), reported in millimetres. It is solved exactly on the excess/lack pair, which
+  for a metric cost equals the full problem's optimum (see :mod:`planners.ot`).
+* ``iou``: intersection over union of the occupancy masks ``h > iou_threshold_m`` of the current and
+  target maps. The default threshold, 2 mm, is about a quarter of a sand grain's diameter in the
+  default scene: a cell counts as occupied once material lies in it, however thin.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planners.heightmap import HeightMap
+from planners.ot import emd_m
+
+__all__ = ["emd_mm", "iou", "DEFAULT_IOU_THRESHOLD_M"]
+
+DEFAULT_IOU_THRESHOLD_M = 0.002
+
+
+def emd_mm(current: HeightMap, target: HeightMap, solver: str = "pot") -> float:
+    """Earth mover's distance W1(h~_S, h~_T) in millimetres."""
+    return 1000.0 * emd_m(current, target, solver=solver)
+
+
+def iou(current: HeightMap, target: HeightMap, threshold_m: float = DEFAULT_IOU_THRESHOLD_M) -> float:
+    """IoU of ``h > threshold_m`` masks; 1.0 when both masks are empty."""
+    if not current.same_grid(target):
+        raise ValueError("iou: height maps are on different grids")
+    if not threshold_m >= 0:
+        raise ValueError(f"iou threshold_m must be non-negative metres, got {threshold_m!r}")
+    a = current.heights_m > threshold_m
+    b = target.heights_m > threshold_m
+    union = np.count_nonzero(a | b)
+    return 1.0 if union == 0 else float(np.count_nonzero(a & b) / union)

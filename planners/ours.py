@@ -1,0 +1,123 @@
+"""OURS: the paper's OT next-best-sweep planner (Sec. III-E).
+
+1. Solve ``T* = OT(h~_S, h~_T; C)`` exactly (:func:`planners.ot.transport_plan`).
+2. Sample ``L`` edges ``(i, j) ~ T`` among the non-trivial ones (``||X_T,j - X_S,i|| >= delta_min``);
+   each gives ``X_start = X_S,i``, ``X_end = X_T,j`` and further candidates whose ends are interpolated
+   from ``X_start`` towards ``X_end`` every ``delta_refine`` metres.
+3. Score every candidate ``a`` with the proxy score (Sec. III-E)::
+
+       g(T, a) = sum_i 1_P(X_S,i) sum_j T_ij r(i, j)
+       r(i, j) = alpha_plus * max(n_fw . t_edge, 0) + alpha_minus * min(n_fw . t_error, 0)
+
+   with ``t_edge = X_T,j - X_S,i``, the push-model prediction ``X_S,i + t_fw`` where
+   ``t_fw = (L_a - s_i) n_fw`` (:mod:`planners.push_model`), and ``t_error = X_T,j - (X_S,i + t_fw)``,
+   so ``n_fw . t_error = n_fw . t_edge - (L_a - s_i)``: negative when the sweep would push mass past
+   where the transport map sends it (overshoot, weighted by ``alpha_minus``).
+4. Return the best-scoring candidate. All candidates are scored at once as a candidates x edges
+   array (no Python loop over candidates).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planners.base import Planner, TargetReached
+from planners.heightmap import HeightMap, Sweep
+from planners.ot import transport_plan
+
+__all__ = ["OursPlanner", "score_sweeps"]
+
+
+def score_sweeps(starts_m: np.ndarray, ends_m: np.ndarray, width_m: float, src_xy_m: np.ndarray,
+                 tgt_xy_m: np.ndarray, mass: np.ndarray, alpha_plus: float, alpha_minus: float) -> np.ndarray:
+    """Proxy scores ``g(T, a)`` of ``C`` sweeps (``starts_m``, ``ends_m``: ``(C, 2)``) against the
+    ``E`` transport edges (``src_xy_m``, ``tgt_xy_m``: ``(E, 2)``, ``mass``: ``(E,)``). Returns ``(C,)``."""
+    vec = ends_m - starts_m
+    length = np.linalg.norm(vec, axis=1)
+    n = vec / np.maximum(length, 1e-12)[:, None]                       # n_fw, (C, 2)
+    perp = np.stack([-n[:, 1], n[:, 0]], axis=1)
+    rel_x = src_xy_m[None, :, 0] - starts_m[:, None, 0]                # (C, E)
+    rel_y = src_xy_m[None, :, 1] - starts_m[:, None, 1]
+    s = rel_x * n[:, None, 0] + rel_y * n[:, None, 1]                  # along-sweep coordinate of X_S,i
+    lat = rel_x * perp[:, None, 0] + rel_y * perp[:, None, 1]
+    eps = 1e-9
+    inside = (s >= -eps) & (s <= length[:, None] + eps) & (np.abs(lat) <= width_m / 2 + eps)
+    edge = tgt_xy_m - src_xy_m                                         # t_edge, (E, 2)
+    proj = n[:, None, 0] * edge[None, :, 0] + n[:, None, 1] * edge[None, :, 1]  # n_fw . t_edge
+    err = proj - (length[:, None] - s)                                 # n_fw . t_error
+    r = alpha_plus * np.maximum(proj, 0.0) + alpha_minus * np.minimum(err, 0.0)
+    return np.einsum("ce,e->c", inside * r, mass)
+
+
+class OursPlanner(Planner):
+    """The next-best-sweep planner; defaults are the paper's (Sec. IV-C).
+
+    Args:
+        alpha_plus: weight of the forward agreement ``max(n_fw . t_edge, 0)``.
+        alpha_minus: weight of the overshoot penalty ``min(n_fw . t_error, 0)``.
+        n_samples: ``L``, the number of edges sampled from ``T``.
+        delta_refine_m: spacing of the interpolated sweep ends, metres.
+        delta_min_m: shortest sweep considered, metres (``None``: one cell).
+        solver, ot_mode: see :func:`planners.ot.transport_plan`.
+        start_offset_m: start each sweep this far behind ``X_S,i`` (0 in the paper), so the blade
+            lands behind the sampled cell's material instead of on its centre.
+    """
+
+    name = "ours"
+
+    def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
+                 delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = "pot",
+                 ot_mode: str = "full", start_offset_m: float = 0.0, **kw):
+        super().__init__(**kw)
+        if alpha_plus < 0 or alpha_minus < 0:
+            raise ValueError("planner.alpha_plus and planner.alpha_minus must be non-negative")
+        if int(n_samples) < 1:
+            raise ValueError(f"planner.n_samples must be at least 1, got {n_samples!r}")
+        if not delta_refine_m > 0:
+            raise ValueError(f"planner.delta_refine_m must be a positive step in metres, got {delta_refine_m!r}")
+        if delta_min_m is not None and delta_min_m < 0:
+            raise ValueError(f"planner.delta_min_m must be non-negative metres, got {delta_min_m!r}")
+        if start_offset_m < 0:
+            raise ValueError(f"planner.start_offset_m must be non-negative metres, got {start_offset_m!r}")
+        self.alpha_plus = float(alpha_plus)
+        self.alpha_minus = float(alpha_minus)
+        self.n_samples = int(n_samples)
+        self.delta_refine_m = float(delta_refine_m)
+        self.delta_min_m = None if delta_min_m is None else float(delta_min_m)
+        self.solver = solver
+        self.ot_mode = ot_mode
+        self.start_offset_m = float(start_offset_m)
+
+    def candidates(self, plan, delta_min: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Sampled candidate sweeps ``(starts (C, 2), ends (C, 2))`` from the transport plan."""
+        lengths = plan.edge_lengths_m
+        nontrivial = np.flatnonzero(lengths >= max(delta_min, 1e-12))
+        if nontrivial.size == 0:
+            raise TargetReached(
+                f"every remaining transport edge is shorter than delta_min = {delta_min} m: no sweep helps")
+        p = plan.mass[nontrivial] / plan.mass[nontrivial].sum()
+        picked = nontrivial[rng.choice(nontrivial.size, size=self.n_samples, p=p)]
+        starts, ends = [], []
+        for k in picked:
+            x0, x1, length = plan.src_xy_m[k], plan.tgt_xy_m[k], lengths[k]
+            d = np.arange(self.delta_refine_m, length, self.delta_refine_m)
+            d = np.append(d[d >= delta_min], length)
+            u = (x1 - x0) / length
+            starts.append(np.broadcast_to(x0, (d.size, 2)))
+            ends.append(x0 + d[:, None] * u)
+        return np.concatenate(starts), np.concatenate(ends)
+
+    def _plan(self, current: HeightMap, target: HeightMap, rng: np.random.Generator) -> Sweep:
+        plan = transport_plan(current, target, solver=self.solver, mode=self.ot_mode)
+        delta_min = current.resolution_m if self.delta_min_m is None else self.delta_min_m
+        starts, ends = self.candidates(plan, delta_min, rng)
+        scores = score_sweeps(starts, ends, self.width_m, plan.src_xy_m, plan.tgt_xy_m, plan.mass,
+                              self.alpha_plus, self.alpha_minus)
+        best = int(np.argmax(scores))
+        start, end = starts[best], ends[best]
+        if self.start_offset_m > 0:
+            u = (end - start) / np.linalg.norm(end - start)
+            start = start - self.start_offset_m * u
+        self.last_info = {"plan": plan, "candidate_starts_m": starts, "candidate_ends_m": ends,
+                          "scores": scores, "best": best}
+        return Sweep(start, end, self.width_m, meta={"score": float(scores[best]), "n_candidates": int(scores.size)})

@@ -1,0 +1,49 @@
+"""``backend=push_model``: the paper's forward push model applied to the height map itself.
+
+Fast and deterministic: the world for tests, quick experiments and for comparing the planner's
+model against the simulator. See :mod:`planners.push_model` for the model.
+"""
+
+from __future__ import annotations
+
+from planners.heightmap import Grid, HeightMap, Sweep
+from planners.push_model import push
+from sandsim.inits import InitialDistribution
+from sandsim.world import World
+
+__all__ = ["PushModelWorld"]
+
+
+class PushModelWorld(World):
+    """Height-map world: ``execute`` applies :func:`planners.push_model.push` (mass conserved).
+
+    Args:
+        keep_lateral: pushed cells keep their lateral offset (True) or all end at ``X_end``.
+    """
+
+    name = "push_model"
+
+    def __init__(self, grid: Grid, volume_m3: float, keep_lateral: bool = True, **_ignored):
+        super().__init__(grid, volume_m3)
+        self.keep_lateral = bool(keep_lateral)
+        self._map: HeightMap | None = None
+
+    def reset(self, init: InitialDistribution) -> None:
+        self._map = init.heightmap(self.grid, self.volume_m3)
+
+    def set_heightmap(self, heightmap: HeightMap) -> None:
+        """Replace the world's state (used by fake hardware and tests)."""
+        if heightmap.grid != self.grid:
+            raise ValueError("set_heightmap: the height map is not on the world's grid")
+        self._map = heightmap
+
+    def observe(self) -> HeightMap:
+        if self._map is None:
+            raise RuntimeError("PushModelWorld.observe() before reset()")
+        return self._map
+
+    def execute(self, sweep: Sweep) -> dict:
+        if self._map is None:
+            raise RuntimeError("PushModelWorld.execute() before reset()")
+        self._map = push(self._map, sweep, self.keep_lateral)
+        return {"lost_volume_m3": 0.0}

@@ -1,0 +1,272 @@
+"""The sense-plan-act episode: ``run(cfg, out_dir)`` composes nothing and knows no Hydra internals.
+
+Data flows one way: observe the height map, plan a sweep, execute it, log. Outputs in ``out_dir``:
+
+* ``metrics.csv``: ``step,emd_mm,iou,plan_ms``; row 0 is the initial state, then one row per sweep,
+  appended (and fsynced) as the run goes;
+* ``steps.jsonl``: one JSON object per sweep (the sweep, the world's step info such as lost volume);
+* ``heightmaps.npz``: ``target``, ``initial``, ``final`` (metres), ``resolution_m``, ``origin_m``;
+* ``summary.json``: the run's configuration keys and results, written last and atomically, so its
+  presence marks a finished run.
+
+Bad configuration is rejected by :func:`build` before anything is written.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from planners.base import Planner, TargetReached
+from planners.heightmap import Grid, HeightMap, Sweep
+from planners.metrics import DEFAULT_IOU_THRESHOLD_M, emd_mm, iou
+from sandsim.inits import InitialDistribution
+from sandsim.io import CsvAppender, atomic_save_npz, atomic_write_json
+from sandsim.tasks import Task
+from sandsim.world import World, WorldError
+
+__all__ = ["Episode", "EpisodeCallback", "build", "run", "ConfigError", "METRICS_HEADER"]
+
+log = logging.getLogger("sandsim")
+
+METRICS_HEADER = ["step", "emd_mm", "iou", "plan_ms"]
+
+
+class ConfigError(ValueError):
+    """A configuration value is invalid; the message names the setting and the valid choices."""
+
+
+class EpisodeCallback:
+    """Hooks for loggers (e.g. Rerun). They observe; they never change the episode."""
+
+    def on_start(self, episode: "Episode", initial: HeightMap, target: HeightMap) -> None: ...
+
+    def on_step(self, episode: "Episode", step: int, sweep: Sweep | None, current: HeightMap,
+                row: dict, info: dict) -> None: ...
+
+    def on_end(self, episode: "Episode", summary: dict) -> None: ...
+
+
+@dataclass
+class Episode:
+    """Everything one episode needs, built and validated from config by :func:`build`."""
+
+    world: World
+    planner: Planner
+    task: Task
+    init: InitialDistribution
+    grid: Grid
+    sweeps: int
+    seed: int
+    iou_threshold_m: float = DEFAULT_IOU_THRESHOLD_M
+    callbacks: list = field(default_factory=list)
+    meta: dict = field(default_factory=dict)
+    progress: bool = True
+
+
+def _instantiate(node, what: str, **kwargs):
+    from hydra.utils import instantiate
+
+    try:
+        return instantiate(node, **kwargs)
+    except Exception as exc:  # Hydra wraps constructor errors in InstantiationException
+        cause = exc
+        while cause.__cause__ is not None:
+            cause = cause.__cause__
+        if isinstance(cause, (ValueError, TypeError, FileNotFoundError)):
+            raise ConfigError(f"{what}: {cause}") from None
+        raise
+
+
+def build(cfg: DictConfig) -> Episode:
+    """Validate ``cfg`` and build the episode's objects (no file is written here)."""
+    if "task" not in cfg or cfg.task is None:
+        raise ConfigError(no_task_message())
+    for key in ("planner", "init", "backend"):
+        if key not in cfg or cfg[key] is None:
+            raise ConfigError(f"the config has no '{key}' group; choose one with {key}=<name>")
+    ws = cfg.workspace
+    try:
+        grid = Grid.for_workspace(tuple(ws.size_m), float(ws.resolution_m), tuple(ws.get("origin_m", (0.0, 0.0))))
+    except ValueError as exc:
+        raise ConfigError(f"workspace: {exc}") from None
+    seed = cfg.get("seed", 0)
+    if not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed={seed!r} must be a non-negative integer")
+    volume = float(cfg.volume_m3)
+    if not volume > 0:
+        raise ConfigError(f"volume_m3={cfg.volume_m3!r} must be a positive volume in m^3")
+    x0, x1, y0, y1 = grid.extent_m
+    init_cfg = OmegaConf.to_container(cfg.init, resolve=True)
+    init_cfg.pop("_target_", None)
+    try:
+        init = InitialDistribution(**init_cfg, seed=seed, workspace_m=(x0, x1, y0, y1))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"init: {exc}") from None
+    task = _instantiate(cfg.task, "task")
+    planner = _instantiate(cfg.planner, "planner")
+    if not isinstance(planner, Planner):
+        raise ConfigError(f"planner._target_ must build a planners.Planner, got {type(planner).__name__}")
+    sweeps = cfg.get("sweeps")
+    if sweeps is None:
+        sweeps = getattr(task, "default_sweeps", None) or init.default_sweeps
+    if not isinstance(sweeps, int) or sweeps < 0:
+        raise ConfigError(f"sweeps={sweeps!r} must be a non-negative integer number of sweeps")
+    threshold = float(cfg.get("metrics", {}).get("iou_threshold_m", DEFAULT_IOU_THRESHOLD_M))
+    if threshold < 0:
+        raise ConfigError(f"metrics.iou_threshold_m={threshold} must be non-negative metres")
+    factory = _instantiate(cfg.backend, "backend", _partial_=True)
+    try:
+        world = factory(grid=grid, volume_m3=volume)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"backend: {exc}") from None
+    callbacks = [_instantiate(c, f"callbacks.{k}") for k, c in (cfg.get("callbacks") or {}).items() if c]
+    meta = {
+        "task": getattr(task, "name", "task"),
+        "planner": planner.name,
+        "init": init.name,
+        "seed": seed,
+        "backend": getattr(world, "name", type(world).__name__),
+        "sweeps": sweeps,
+        "volume_m3": volume,
+    }
+    if "material" in cfg and cfg.material is not None:
+        meta["material"] = cfg.material.get("name")
+    return Episode(world, planner, task, init, grid, sweeps, seed, threshold, callbacks, meta,
+                   bool(cfg.get("progress", True)))
+
+
+def no_task_message() -> str:
+    names = ", ".join(available("task"))
+    return ("no task chosen: add +task=<name> to the command, e.g. "
+            "`python -m sandsim +task=letter planner=ours`. Tasks: " + names)
+
+
+def available(group: str) -> list[str]:
+    """Option names of a config group (the YAML files under conf/<group>/)."""
+    root = Path(__file__).resolve().parent.parent / "conf" / group
+    return sorted(p.stem for p in root.glob("*.yaml"))
+
+
+def _metrics(current: HeightMap, target: HeightMap, threshold: float) -> tuple[float, float]:
+    return emd_mm(current, target), iou(current, target, threshold)
+
+
+def run(cfg: DictConfig, out_dir) -> dict:
+    """Run one episode from ``cfg`` into ``out_dir`` and return its summary."""
+    episode = build(cfg)
+    return run_episode(episode, out_dir, config=OmegaConf.to_container(cfg, resolve=True))
+
+
+def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng_target = np.random.default_rng([ep.seed, 1])
+    rng_plan = np.random.default_rng([ep.seed, 2])
+    summary: dict[str, Any] = dict(ep.meta)
+    summary["status"] = "running"
+    t_start = time.perf_counter()
+    with ep.world:
+        ep.world.reset(ep.init)
+        initial = ep.world.observe()
+        if initial.grid != ep.grid:
+            raise WorldError(f"backend {ep.meta['backend']} observed a map on {initial.grid}, expected {ep.grid}")
+        target = ep.task.target(initial, rng_target)
+        e0, i0 = _metrics(initial, target, ep.iou_threshold_m)
+        summary.update(initial_emd_mm=e0, initial_iou=i0, iou_threshold_m=ep.iou_threshold_m)
+        metrics = CsvAppender(out / "metrics.csv", METRICS_HEADER)
+        steps_log = open(out / "steps.jsonl", "w", encoding="utf-8")
+        row = {"step": 0, "emd_mm": e0, "iou": i0, "plan_ms": 0.0}
+        metrics.append(row)
+        for cb in ep.callbacks:
+            cb.on_start(ep, initial, target)
+        current = initial
+        done = 0
+        status = "finished"
+        error = None
+        lost = 0.0
+        bar = _progress(ep)
+        try:
+            for step in range(1, ep.sweeps + 1):
+                t0 = time.perf_counter()
+                try:
+                    sweep = ep.planner(current, target, rng_plan)
+                except TargetReached as exc:
+                    status = "target_reached"
+                    log.info("stopping early at step %d: %s", step, exc)
+                    break
+                plan_ms = 1000.0 * (time.perf_counter() - t0)
+                info = ep.world.execute(sweep) or {}
+                lost += float(info.get("lost_volume_m3", 0.0))
+                current = ep.world.observe()
+                e, i = _metrics(current, target, ep.iou_threshold_m)
+                row = {"step": step, "emd_mm": e, "iou": i, "plan_ms": plan_ms}
+                metrics.append(row)
+                steps_log.write(json.dumps({"step": step, "sweep": sweep.to_dict(),
+                                            **{k: v for k, v in info.items() if _jsonable(v)}}) + "\n")
+                steps_log.flush()
+                os.fsync(steps_log.fileno())
+                for cb in ep.callbacks:
+                    cb.on_step(ep, step, sweep, current, row, info)
+                done = step
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(emd_mm=f"{e:.1f}", iou=f"{i:.2f}")
+        except WorldError as exc:
+            status, error = "failed", str(exc)
+            log.error("episode stopped at sweep %d: %s", done + 1, exc)
+        finally:
+            if bar is not None:
+                bar.close()
+            metrics.close()
+            steps_log.close()
+        final_emd, final_iou = _metrics(current, target, ep.iou_threshold_m)
+        summary.update(
+            status=status, sweeps_done=done, final_emd_mm=final_emd, final_iou=final_iou,
+            emd_ratio=final_emd / e0 if e0 > 0 else 0.0, lost_volume_m3=lost,
+            wall_s=time.perf_counter() - t_start,
+        )
+        if error:
+            summary["error"] = error
+        atomic_save_npz(out / "heightmaps.npz", target=target.heights_m, initial=initial.heights_m,
+                        final=current.heights_m, resolution_m=np.float64(ep.grid.resolution_m),
+                        origin_m=np.asarray(ep.grid.origin_m, dtype=float))
+        for cb in ep.callbacks:
+            cb.on_end(ep, summary)
+    if config is not None:
+        summary["config"] = config
+    if status == "failed":
+        atomic_write_json(out / "failed.json", summary)
+        raise WorldError(error)
+    atomic_write_json(out / "summary.json", summary)
+    return summary
+
+
+def _jsonable(v) -> bool:
+    return isinstance(v, (int, float, str, bool, list, dict)) or v is None
+
+
+def _progress(ep: Episode):
+    if not ep.progress or ep.sweeps == 0:
+        return None
+    from tqdm import tqdm
+
+    desc = f"{ep.meta['task']}/{ep.meta['planner']}/{ep.meta['init']}/s{ep.seed}"
+    return tqdm(total=ep.sweeps, desc=desc, unit="sweep", leave=False, dynamic_ncols=True)
+
+
+def one_line(summary: dict) -> str:
+    """The one-line summary printed at the end of a run."""
+    return (f"{summary['task']} {summary['planner']} init={summary['init']} seed={summary['seed']} "
+            f"backend={summary['backend']}: {summary['sweeps_done']}/{summary['sweeps']} sweeps, "
+            f"EMD {summary['initial_emd_mm']:.2f} -> {summary['final_emd_mm']:.2f} mm "
+            f"(x{summary['emd_ratio']:.2f}), IoU {summary['initial_iou']:.2f} -> {summary['final_iou']:.2f} "
+            f"[{summary['status']}, {summary['wall_s']:.1f} s]")

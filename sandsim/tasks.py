@@ -1,0 +1,193 @@
+"""Shaping tasks: each makes a target height map on the observation's grid with its volume.
+
+``+task=`` options (one YAML file each under ``conf/task/``):
+
+* ``gather``: one disk at a seeded random centre (the paper's GATHER).
+* ``sep2``, ``sep3``, ``sep4``: N equal, non-overlapping disks at seeded random centres (SEP-N).
+* ``letter``: a capital letter (``task.letter=E``, A-Z) drawn with a built-in bitmap font.
+* ``image``: a user's mask (``task.path=`` a PNG, or a ``.npy`` 2-D array); brighter/larger values
+  mean more material, fitted into the workspace keeping its aspect ratio.
+
+The target is flat-topped where the shape is (equal height), zero elsewhere, and is scaled to the
+current material's volume so OT compares like with like (Sec. III-B normalisation).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from planners.heightmap import HeightMap
+from sandsim import font, shapes
+
+__all__ = ["Task", "Gather", "Separate", "Letter", "Image", "mask_profile"]
+
+
+class Task:
+    """A target-shape generator. ``seed`` fixes the target independently of the episode's seed."""
+
+    name = "task"
+
+    def __init__(self, name: str | None = None, seed: int | None = None, margin_m: float = 0.02,
+                 default_sweeps: int | None = None):
+        if name is not None:
+            self.name = name
+        if default_sweeps is not None and (not isinstance(default_sweeps, int) or default_sweeps < 0):
+            raise ValueError(f"task.default_sweeps must be a non-negative integer, got {default_sweeps!r}")
+        self.default_sweeps = default_sweeps
+        if margin_m < 0:
+            raise ValueError(f"task.margin_m must be non-negative metres, got {margin_m!r}")
+        self.seed = seed
+        self.margin_m = float(margin_m)
+
+    def profile(self, extent_m, rng: np.random.Generator) -> shapes.Profile:  # pragma: no cover
+        raise NotImplementedError
+
+    def target(self, current: HeightMap, rng: np.random.Generator) -> HeightMap:
+        """The target height map on ``current.grid`` holding ``current.volume_m3``."""
+        if self.seed is not None:
+            rng = np.random.default_rng([int(self.seed), 104729])
+        if current.is_empty:
+            raise ValueError(f"task={self.name}: the current height map holds no material to shape")
+        values = shapes.rasterise(self.profile(current.grid.extent_m, rng), current.grid)
+        return shapes.to_volume(values, current.grid, current.volume_m3, f"task={self.name}")
+
+    def describe(self) -> dict:
+        return {"task": self.name}
+
+
+class Separate(Task):
+    """``n`` equal disks of ``radius_m`` at least ``gap_m`` apart (``n = 1`` is GATHER)."""
+
+    def __init__(self, n: int = 2, radius_m: float = 0.06, gap_m: float = 0.04, **kw):
+        super().__init__(**kw)
+        if int(n) < 1:
+            raise ValueError(f"task.n must be a positive number of disks, got {n!r}")
+        if not radius_m > 0:
+            raise ValueError(f"task.radius_m must be a positive radius in metres, got {radius_m!r}")
+        if gap_m < 0:
+            raise ValueError(f"task.gap_m must be non-negative metres, got {gap_m!r}")
+        self.n, self.radius_m, self.gap_m = int(n), float(radius_m), float(gap_m)
+
+    def profile(self, extent_m, rng):
+        centres = shapes.sample_separated_centres(
+            rng, self.n, self.radius_m, extent_m, self.margin_m, self.gap_m, f"task={self.name}")
+        self.centres_m = centres
+        return shapes.union([shapes.disk(*c, self.radius_m) for c in centres])
+
+    def describe(self):
+        return {"task": self.name, "n": self.n, "radius_m": self.radius_m}
+
+
+class Gather(Separate):
+    """One disk of ``radius_m`` at a seeded random centre."""
+
+    name = "gather"
+
+    def __init__(self, radius_m: float = 0.08, **kw):
+        super().__init__(n=1, radius_m=radius_m, gap_m=0.0, **kw)
+
+
+def mask_profile(mask: np.ndarray, extent_m, margin_m: float, size_m: float | None = None) -> shapes.Profile:
+    """Profile of an image ``mask`` (rows top to bottom) fitted, centred and aspect-kept, into the
+    workspace ``extent_m`` shrunk by ``margin_m``; ``size_m`` caps the longer side's length."""
+    mask = np.asarray(mask, dtype=float)
+    rows, cols = mask.shape
+    x_min, x_max, y_min, y_max = extent_m
+    avail_w = x_max - x_min - 2 * margin_m
+    avail_h = y_max - y_min - 2 * margin_m
+    if avail_w <= 0 or avail_h <= 0:
+        raise ValueError("task.margin_m leaves no room in the workspace")
+    px = min(avail_w / cols, avail_h / rows)
+    if size_m is not None:
+        px = min(px, size_m / max(rows, cols))
+    left = (x_min + x_max) / 2 - cols * px / 2
+    top = (y_min + y_max) / 2 + rows * px / 2
+
+    def profile(x, y):
+        c = np.floor((x - left) / px).astype(int)
+        r = np.floor((top - y) / px).astype(int)
+        ok = (c >= 0) & (c < cols) & (r >= 0) & (r < rows)
+        out = np.zeros(np.shape(x))
+        out[ok] = mask[r[ok], c[ok]]
+        return out
+
+    return profile
+
+
+class Letter(Task):
+    """A capital letter (A-Z), ``size_m`` tall, centred in the workspace (5 x 7 bitmap font)."""
+
+    name = "letter"
+
+    def __init__(self, letter: str = "E", size_m: float = 0.4, **kw):
+        super().__init__(**kw)
+        self.letter = str(letter).upper() if isinstance(letter, str) else letter
+        self.glyph = font.glyph(letter)  # validates A-Z
+        if not size_m > 0:
+            raise ValueError(f"task.size_m must be a positive size in metres, got {size_m!r}")
+        self.size_m = float(size_m)
+
+    def profile(self, extent_m, rng):
+        return mask_profile(self.glyph, extent_m, self.margin_m, self.size_m)
+
+    def describe(self):
+        return {"task": f"{self.name}_{self.letter}", "letter": self.letter}
+
+
+class Image(Task):
+    """A user-drawn target: ``path`` to a PNG (grey levels, dark = empty) or a ``.npy`` 2-D array."""
+
+    name = "image"
+
+    def __init__(self, path: str | None = None, invert: bool = False, **kw):
+        super().__init__(**kw)
+        self.path = path
+        self.mask = load_mask(path, invert)
+
+    def profile(self, extent_m, rng):
+        return mask_profile(self.mask, extent_m, self.margin_m)
+
+    def describe(self):
+        return {"task": self.name, "path": str(self.path)}
+
+
+def load_mask(path, invert: bool = False) -> np.ndarray:
+    """Read a target mask in ``[0, 1]`` (rows top to bottom) from a PNG or ``.npy`` file."""
+    if path is None or str(path) == "":
+        raise ValueError("task=image needs task.path=<a .png image or a .npy 2-D array>")
+    p = Path(str(path)).expanduser()
+    if not p.is_file():
+        raise ValueError(f"task.path={path}: no such file (give a .png image or a .npy 2-D array)")
+    suffix = p.suffix.lower()
+    try:
+        if suffix == ".npy":
+            arr = np.load(p, allow_pickle=False).astype(float)
+        elif suffix == ".png":
+            from PIL import Image as PILImage
+
+            with PILImage.open(p) as im:
+                if im.mode in ("RGBA", "LA"):
+                    alpha = np.asarray(im.getchannel("A"), dtype=float) / 255.0
+                    grey = np.asarray(im.convert("L"), dtype=float) / 255.0
+                    arr = grey * alpha
+                else:
+                    arr = np.asarray(im.convert("L"), dtype=float) / 255.0
+        else:
+            raise ValueError(f"task.path={path}: unsupported file type {suffix!r}; valid: .png, .npy")
+    except ValueError:
+        raise
+    except Exception as exc:  # unreadable or corrupt file
+        raise ValueError(f"task.path={path}: cannot read the file ({exc})") from exc
+    if arr.ndim != 2 or min(arr.shape) < 1:
+        raise ValueError(f"task.path={path}: expected a 2-D mask, got an array of shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"task.path={path}: the mask must hold finite, non-negative values")
+    if arr.max() > 1:
+        arr = arr / arr.max()
+    if invert:
+        arr = 1.0 - arr
+    if not arr.sum() > 0:
+        raise ValueError(f"task.path={path}: the mask is empty (no pixel marks material)")
+    return arr

@@ -1,0 +1,64 @@
+"""The world interface every backend implements (``backend=push_model | sim | hardware``).
+
+An episode drives a world one way: ``reset`` with the initial distribution, then repeatedly
+``observe`` (a :class:`~planners.heightmap.HeightMap` on the observation grid), plan, ``execute``
+a sweep. Backends never call back into the planner or the episode loop.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+from planners.heightmap import Grid, HeightMap, Sweep
+from sandsim.inits import InitialDistribution
+
+__all__ = ["World", "WorldError"]
+
+
+class WorldError(RuntimeError):
+    """The world cannot go on (a simulation blew up, a robot faulted); the episode stops, keeping
+    the metrics it has written so far."""
+
+
+class World(ABC):
+    """A place where sweeps happen.
+
+    Args:
+        grid: the observation grid (the 2 cm height map over the workspace).
+        volume_m3: how much material ``reset`` lays out, cubic metres (bulk volume).
+    """
+
+    name = "world"
+
+    def __init__(self, grid: Grid, volume_m3: float):
+        if not volume_m3 > 0:
+            raise ValueError(f"volume_m3 must be a positive volume in m^3, got {volume_m3!r}")
+        self.grid = grid
+        self.volume_m3 = float(volume_m3)
+
+    @abstractmethod
+    def reset(self, init: InitialDistribution) -> None:
+        """Lay out the initial distribution (and let it settle, where that means something)."""
+
+    @abstractmethod
+    def observe(self) -> HeightMap:
+        """The current height map on :attr:`grid`."""
+
+    @abstractmethod
+    def execute(self, sweep: Sweep) -> dict:
+        """Carry out one sweep; returns step info for the metrics (e.g. ``lost_volume_m3``)."""
+
+    def particles_m(self):
+        """Particle positions ``(N, 3)`` in the table frame, metres, for worlds that have particles
+        (the simulator); ``None`` otherwise. Used by loggers only."""
+        return None
+
+    def close(self) -> None:
+        """Release resources (robot connections, Taichi fields)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False

@@ -6,9 +6,9 @@ Pipeline (after the elevation mapping of Fankhauser et al. 2014/2018, which the 
    (OpenCV convention: camera z forward, x right, y down): ``p = d * K^-1 [u + 1/2, v + 1/2, 1]^T``.
 2. :func:`transform_points`: into the table frame with the extrinsics ``T_table_cam`` (4 x 4).
 3. :class:`HeightMapFuser.update`: crop to the grid and to ``[z_min_m, z_max_m]``; bin per cell
-   (mean height ``z_c`` and its variance from the points in the cell); reject cells whose mean departs
-   from the median of their 3 x 3 neighbourhood by more than ``outlier_m`` (flying pixels, a stray
-   grain, a hand); then fuse per cell with a 1-D Kalman update
+   (mean height ``z_c`` and its variance from the points in the cell), after rejecting points further
+   than ``outlier_m`` from their cell's median height (flying pixels at depth edges, a stray grain in
+   the air); then fuse per cell with a 1-D Kalman update
 
        P^- = P + q,   K = P^- / (P^- + R_c),   h <- h + K (z_c - h),   P <- (1 - K) P^-
 
@@ -24,7 +24,6 @@ before the first observation).
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import median_filter
 
 from planners.heightmap import Grid, HeightMap
 
@@ -75,7 +74,7 @@ class HeightMapFuser:
         min_points: a cell needs at least this many points in a frame to count as observed.
         point_sigma_m: standard deviation of one depth point's height, metres.
         process_sigma_m: per-frame standard deviation of real height change, metres.
-        outlier_m: a cell whose mean departs this far from its neighbourhood median is rejected
+        outlier_m: points further than this from their cell's median height are rejected
             (``None`` disables the test).
         gate_sigma: Mahalanobis gate; a measurement further out replaces the estimate.
     """
@@ -106,7 +105,8 @@ class HeightMapFuser:
         self.frames = 0
 
     def bin(self, points_table_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per-cell ``(mean height, height variance, point count)`` of one frame after cropping."""
+        """Per-cell ``(mean height, height variance, point count)`` of one frame after cropping and
+        rejecting, in each cell, points further than ``outlier_m`` from the cell's median height."""
         p = np.asarray(points_table_m, dtype=float)
         if p.ndim != 2 or p.shape[1] != 3:
             raise ValueError(f"points must be (N, 3) in the table frame, got shape {p.shape}")
@@ -115,8 +115,16 @@ class HeightMapFuser:
         p = p[keep]
         i, j = self.grid.cell_index(p[:, :2])
         flat = i * self.grid.shape[1] + j
-        n = np.bincount(flat, minlength=self.grid.n_cells).astype(float)
         z = np.clip(p[:, 2], 0.0, None)  # below the table top is noise on an empty cell
+        if self.outlier_m is not None and z.size:
+            order = np.lexsort((z, flat))
+            flat_s, z_s = flat[order], z[order]
+            starts = np.flatnonzero(np.r_[True, flat_s[1:] != flat_s[:-1]])
+            counts = np.diff(np.r_[starts, flat_s.size])
+            med = 0.5 * (z_s[starts + (counts - 1) // 2] + z_s[starts + counts // 2])
+            inlier = np.abs(z_s - np.repeat(med, counts)) <= self.outlier_m
+            flat, z = flat_s[inlier], z_s[inlier]
+        n = np.bincount(flat, minlength=self.grid.n_cells).astype(float)
         s1 = np.bincount(flat, weights=z, minlength=self.grid.n_cells)
         s2 = np.bincount(flat, weights=z * z, minlength=self.grid.n_cells)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -128,18 +136,17 @@ class HeightMapFuser:
         """Fuse one frame of table-frame points; returns the fused height map."""
         mean, var, n = self.bin(points_table_m)
         observed = n >= self.min_points
-        if self.outlier_m is not None and observed.any():
-            filled = np.where(observed, mean, np.where(np.isfinite(self._var), self._h, np.nan))
-            med = median_filter(np.nan_to_num(filled, nan=0.0), size=3, mode="nearest")
-            observed &= np.abs(mean - med) <= self.outlier_m
         R = self.point_var / np.maximum(n, 1) + np.nan_to_num(var)
         prior_var = self._var + self.process_var
         fresh = observed & ~np.isfinite(prior_var)
         innov = mean - self._h
-        gated = observed & np.isfinite(prior_var) & (innov**2 > self.gate_sigma**2 * (prior_var + R))
+        with np.errstate(invalid="ignore"):
+            far = innov**2 > self.gate_sigma**2 * (prior_var + R)
+        gated = observed & np.isfinite(prior_var) & far
         reset = fresh | gated
         kalman = observed & ~reset
-        gain = np.where(kalman, prior_var / (prior_var + R), 0.0)
+        with np.errstate(invalid="ignore"):
+            gain = np.where(kalman, prior_var / (prior_var + R), 0.0)
         self._h = np.where(kalman, self._h + gain * np.nan_to_num(innov), self._h)
         self._var = np.where(kalman, (1 - gain) * prior_var, self._var)
         self._h = np.where(reset, mean, self._h)

@@ -1,0 +1,126 @@
+"""The shared value types and the point-cloud fusion."""
+
+import numpy as np
+import pytest
+
+from planners.heightmap import Grid, HeightMap, Sweep
+from sandsim.sensing import HeightMapFuser, depth_to_points, pinhole_intrinsics, transform_points
+
+
+def test_grid_geometry(grid):
+    assert grid.shape == (25, 25) and grid.n_cells == 625
+    c = grid.centres_m()
+    assert c.shape == (625, 2)
+    np.testing.assert_allclose(c[0], [0.01, 0.01])
+    np.testing.assert_allclose(c[1], [0.01, 0.03])  # C order: index i*ny + j
+    np.testing.assert_allclose(c[-1], [0.49, 0.49])
+    assert grid.extent_m == (0.0, 0.5, 0.0, 0.5)
+    i, j = grid.cell_index(np.array([[0.011, 0.499], [-1, 2]]))
+    assert list(i) == [0, 0] and list(j) == [24, 24]
+
+
+@pytest.mark.parametrize("kw", [dict(shape=(0, 3), resolution_m=0.02), dict(shape=(3, 3), resolution_m=-0.02),
+                                dict(shape=(3, 3), resolution_m=float("nan"))])
+def test_grid_rejects_bad(kw):
+    with pytest.raises(ValueError):
+        Grid(**kw)
+
+
+def test_workspace_must_divide():
+    with pytest.raises(ValueError, match="whole number"):
+        Grid.for_workspace((0.5, 0.5), 0.03)
+
+
+def test_heightmap_validation(grid):
+    with pytest.raises(ValueError, match="shape"):
+        HeightMap(np.zeros((3, 3)), grid)
+    with pytest.raises(ValueError, match="NaN"):
+        HeightMap(np.full(grid.shape, np.nan), grid)
+    with pytest.raises(ValueError, match="non-negative"):
+        HeightMap(-np.ones(grid.shape), grid)
+    h = HeightMap(np.ones(grid.shape) * 0.01, grid)
+    assert h.volume_m3 == pytest.approx(0.01 * 0.25)
+    assert h.normalised().sum() == pytest.approx(1.0)
+    with pytest.raises(ValueError):
+        h.heights_m[0, 0] = 1.0  # read-only
+
+
+def test_sweep_patch():
+    s = Sweep([0.1, 0.1], [0.3, 0.1])
+    assert s.width_m == 0.07 and s.length_m == pytest.approx(0.2)
+    pts = np.array([[0.2, 0.1], [0.2, 0.13], [0.2, 0.14], [0.05, 0.1], [0.31, 0.1]])
+    assert list(s.in_patch(pts)) == [True, True, False, False, False]
+    with pytest.raises(ValueError):
+        Sweep([0, 0], [np.nan, 0])
+    with pytest.raises(ValueError):
+        Sweep([0, 0], [1, 0], width_m=0)
+
+
+def _top_down_camera(height_m=0.8, px=160, fov_deg=45):
+    K = pinhole_intrinsics(px, px, np.deg2rad(fov_deg))
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # camera looks down (-z of the table)
+    T[:3, 3] = [0.25, 0.25, height_m]
+    return K, T
+
+
+def _render_box(K, T, px, cam_h, box, box_h):
+    """Ray-cast depth of a table with a box of height box_h over box=(x0,x1,y0,y1)."""
+    v, u = np.mgrid[0:px, 0:px]
+    rays = np.stack([(u + 0.5 - K[0, 2]) / K[0, 0], (v + 0.5 - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
+    depth = np.full((px, px), cam_h)
+    # points on the box top plane (depth = cam_h - box_h along z)
+    d_top = cam_h - box_h
+    pts = transform_points((rays * d_top).reshape(-1, 3), T)[:, :2].reshape(px, px, 2)
+    inside = (pts[..., 0] >= box[0]) & (pts[..., 0] < box[1]) & (pts[..., 1] >= box[2]) & (pts[..., 1] < box[3])
+    depth[inside] = d_top
+    return depth
+
+
+def test_fusion_recovers_a_box(grid):
+    K, T = _top_down_camera()
+    depth = _render_box(K, T, 160, 0.8, (0.1, 0.2, 0.3, 0.4), 0.05)
+    fuser = HeightMapFuser(grid)
+    hm = fuser.update(transform_points(depth_to_points(depth, K), T))
+    assert fuser.observed.all()
+    expect = np.zeros(grid.shape)
+    expect[5:10, 15:20] = 0.05
+    np.testing.assert_allclose(hm.heights_m, expect, atol=1e-9)
+
+
+def test_fusion_averages_noise_and_follows_change(grid):
+    K, T = _top_down_camera()
+    rng = np.random.default_rng(0)
+    flat = np.full((160, 160), 0.8 - 0.02)
+    fuser = HeightMapFuser(grid, point_sigma_m=0.003)
+    errs = []
+    for _ in range(5):
+        noisy = flat + rng.normal(0, 0.003, flat.shape)
+        hm = fuser.update(transform_points(depth_to_points(noisy, K), T))
+        errs.append(np.abs(hm.heights_m - 0.02).max())
+    assert errs[-1] < errs[0] and errs[-1] < 0.002
+    # material removed: the gate resets the cells at once rather than averaging
+    empty = np.full((160, 160), 0.8)
+    hm = fuser.update(transform_points(depth_to_points(empty, K), T))
+    assert hm.heights_m.max() < 1e-9
+
+
+def test_fusion_rejects_flying_pixels_and_crops(grid):
+    K, T = _top_down_camera()
+    depth = np.full((160, 160), 0.8)
+    depth[80, 80] = 0.5  # one flying pixel 0.3 m above the table
+    depth[0, 0] = np.nan
+    fuser = HeightMapFuser(grid, z_max_m=0.5)
+    pts = transform_points(depth_to_points(depth, K), T)
+    pts = np.vstack([pts, [[0.25, 0.25, 2.0], [5.0, 5.0, 0.0]]])  # above the band, off the grid
+    hm = fuser.update(pts)
+    assert hm.heights_m.max() < 1e-9
+
+
+def test_fusion_bad_input(grid):
+    with pytest.raises(ValueError, match="z_max_m"):
+        HeightMapFuser(grid, z_min_m=0.2, z_max_m=0.1)
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        HeightMapFuser(grid).update(np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="depth_m"):
+        depth_to_points(np.zeros(5), np.eye(3))

@@ -12,7 +12,7 @@ import numpy as np
 
 from planners.base import Planner, TargetReached
 from planners.heightmap import HeightMap, Sweep
-from planners.ot import transport_plan
+from planners.ot import check_solver, transport_plan
 
 __all__ = ["MaxOTPlanner", "DiffMapPlanner"]
 
@@ -25,6 +25,7 @@ class MaxOTPlanner(Planner):
     def __init__(self, solver: str = "pot", **kw):
         super().__init__(**kw)
         self.solver = solver
+        check_solver(solver)
 
     def _plan(self, current: HeightMap, target: HeightMap, rng: np.random.Generator) -> Sweep:
         plan = transport_plan(current, target, solver=self.solver, mode="full")

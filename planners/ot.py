@@ -67,6 +67,14 @@ class TransportPlan:
         return out
 
 
+def check_solver(solver: str, mode: str = "full") -> None:
+    """Raise ``ValueError`` naming the valid choices for an unknown solver or mode."""
+    if solver not in SOLVERS:
+        raise ValueError(f"unknown OT solver {solver!r}; valid: {', '.join(SOLVERS)}")
+    if mode not in MODES:
+        raise ValueError(f"unknown OT mode {mode!r}; valid: {', '.join(MODES)}")
+
+
 def _check_pair(source: HeightMap, target: HeightMap) -> None:
     if not source.same_grid(target):
         raise ValueError(f"source and target height maps are on different grids: {source.grid} vs {target.grid}")
@@ -90,10 +98,7 @@ def transport_plan(
     Raises :class:`~planners.heightmap.EmptyHeightMapError` if either map holds no material, and
     ``ValueError`` for an unknown ``solver`` or ``mode``.
     """
-    if solver not in SOLVERS:
-        raise ValueError(f"unknown OT solver {solver!r}; valid: {', '.join(SOLVERS)}")
-    if mode not in MODES:
-        raise ValueError(f"unknown OT mode {mode!r}; valid: {', '.join(MODES)}")
+    check_solver(solver, mode)
     _check_pair(source, target)
     try:
         a_full = source.normalised()

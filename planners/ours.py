@@ -23,7 +23,7 @@ import numpy as np
 
 from planners.base import Planner, TargetReached
 from planners.heightmap import HeightMap, Sweep
-from planners.ot import transport_plan
+from planners.ot import check_solver, transport_plan
 
 __all__ = ["OursPlanner", "score_sweeps"]
 
@@ -86,6 +86,7 @@ class OursPlanner(Planner):
         self.delta_min_m = None if delta_min_m is None else float(delta_min_m)
         self.solver = solver
         self.ot_mode = ot_mode
+        check_solver(solver, ot_mode)
         self.start_offset_m = float(start_offset_m)
 
     def candidates(self, plan, delta_min: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

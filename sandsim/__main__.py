@@ -28,4 +28,7 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    from sandsim.cli_checks import check_or_exit
+
+    check_or_exit(sys.argv[1:])
     main()

@@ -81,9 +81,29 @@ def _instantiate(node, what: str, **kwargs):
         cause = exc
         while cause.__cause__ is not None:
             cause = cause.__cause__
+        if isinstance(cause, TypeError) and "unexpected keyword argument" in str(cause):
+            raise ConfigError(f"{what}: {cause}; valid settings: {', '.join(_parameters(node))}") from None
         if isinstance(cause, (ValueError, TypeError, FileNotFoundError)):
             raise ConfigError(f"{what}: {cause}") from None
         raise
+
+
+def _parameters(node) -> list[str]:
+    """Constructor parameters of a config node's ``_target_`` (for "valid settings" messages)."""
+    import inspect
+
+    from hydra.utils import get_class
+
+    names: list[str] = []
+    try:
+        for klass in inspect.getmro(get_class(node["_target_"])):
+            if "__init__" in vars(klass):
+                for p in inspect.signature(klass.__init__).parameters.values():
+                    if p.name != "self" and p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL) and p.name not in names:
+                        names.append(p.name)
+    except Exception:  # noqa: BLE001 - a message helper must never mask the real error
+        pass
+    return sorted(names)
 
 
 def build(cfg: DictConfig) -> Episode:

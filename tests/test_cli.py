@@ -155,3 +155,12 @@ def test_world_error_keeps_metrics(tmp_path):
     assert len(rows) == 1 + 3  # header, initial, two sweeps
     assert not (tmp_path / "summary.json").exists()
     assert json.loads((tmp_path / "failed.json").read_text())["status"] == "failed"
+
+
+def test_unknown_key_lists_valid(tmp_path):
+    r = _cli("+task=gather", "planner.alpha=3", "backend=push_model", f"hydra.run.dir={tmp_path / 'r'}")
+    assert r.returncode == 2
+    assert "planner.alpha" in r.stderr and "alpha_minus" in r.stderr and "alpha_plus" in r.stderr
+    r = _cli("+task=gather", "+planner.alpha=3", "backend=push_model", f"hydra.run.dir={tmp_path / 'r'}")
+    assert r.returncode == 2 and "valid settings" in r.stderr and "n_samples" in r.stderr
+    assert not (tmp_path / "r" / "metrics.csv").exists()

@@ -20,9 +20,18 @@ metrics:
 
 callbacks: {}            # loggers, each {_target_: ...}
 
+rerun:                   # a Rerun recording run.rrd in each run folder (python -m sandsim); rerun.enabled=false: off
+  enabled: true
+  top_edges: 30          # heaviest transport edges drawn per sweep
+  max_particles: 20000   # particles drawn at most (an evenly strided subset)
+resume: true             # multirun: skip jobs whose folder holds summary.json of the same config
+
 hydra:
   job:
     chdir: false
+  callbacks:
+    tally:               # after a multirun: finished / failed / unfinished counts
+      _target_: sandsim.orchestration.MultirunTally
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${oc.select:task.name,no-task}_${planner.name}_${init.name}_s${seed}
   sweep:

@@ -11,20 +11,20 @@ from omegaconf import DictConfig
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
 
-    from sandsim.episode import ConfigError, one_line, run
+    from sandsim.episode import ConfigError
+    from sandsim.orchestration import run_job
     from sandsim.world import WorldError
 
-    out_dir = HydraConfig.get().runtime.output_dir
+    hc = HydraConfig.get()
     try:
-        summary = run(cfg, out_dir)
+        run_job(cfg, hc.runtime.output_dir, multirun=hc.mode == RunMode.MULTIRUN)
     except ConfigError as exc:
         print(f"sandsim: error: {exc}", file=sys.stderr)
         sys.exit(2)
-    except WorldError as exc:
-        print(f"sandsim: the episode stopped: {exc} (metrics so far are in {out_dir})", file=sys.stderr)
+    except WorldError:
         sys.exit(3)
-    print(one_line(summary) + f"  -> {out_dir}")
 
 
 if __name__ == "__main__":

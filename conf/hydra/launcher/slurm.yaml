@@ -1,0 +1,15 @@
+# SLURM through submitit (one array job per grid, one task per run):
+#   python -m sandsim -m +experiment=table1 hydra/launcher=slurm hydra.launcher.partition=<your partition>
+# Every field of submitit's SLURM launcher can be set the same way (hydra.launcher.<key>=...).
+defaults:
+  - submitit_slurm
+
+timeout_min: 60          # wall-clock limit per run; a 50-sweep simulator episode fits easily
+cpus_per_task: 2
+mem_gb: 8
+nodes: 1
+tasks_per_node: 1
+gpus_per_node: null      # e.g. 1 for the GPU simulator backend
+partition: null          # your cluster's partition
+array_parallelism: 64    # runs at the same time
+submitit_folder: ${hydra.sweep.dir}/.submitit/%j

@@ -1,0 +1,231 @@
+"""Config groups and presets, Hydra launchers (basic, joblib via test_report, submitit_local), resume."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from omegaconf import OmegaConf
+
+from sandsim.episode import build
+from sandsim.orchestration import FAILED, FINISHED, SKIPPED, ResumeError, finished_summary, run_job
+
+ROOT = Path(__file__).resolve().parent.parent
+CONF = ROOT / "conf"
+PY = sys.executable
+BASE = ["backend=push_model", "progress=false"]
+
+
+def _compose(overrides, hydra_cfg=False):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides), return_hydra_config=hydra_cfg)
+
+
+def _cli(*args, timeout=120, **kw):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.run([PY, "-m", "sandsim", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout, env=env, **kw)
+
+
+def _options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+def _grid(preset: str, *extra) -> list[list[str]]:
+    """The jobs a preset expands to, by Hydra's own basic-sweeper code."""
+    cfg = _compose([f"+experiment={preset}", *extra], hydra_cfg=True)
+    params = OmegaConf.to_container(cfg.hydra.sweeper.params)
+    args = [f"{k}={v}" for k, v in params.items()] + [f"+experiment={preset}", *extra]
+    batches = BasicSweeper.split_arguments(OverridesParser.create().parse_overrides(args), None)
+    return [list(job) for batch in batches for job in batch]
+
+
+def _groups_in_root_defaults() -> set[str]:
+    defaults = OmegaConf.load(CONF / "config.yaml").defaults
+    return {next(iter(d)) for d in defaults if isinstance(d, dict) or OmegaConf.is_dict(d)}
+
+
+# -- composing -----------------------------------------------------------------------------------
+
+GROUPS = sorted(p.name for p in CONF.iterdir() if p.is_dir() and p.name not in ("hydra", "experiment"))
+
+
+@pytest.mark.parametrize("group", GROUPS)
+def test_every_group_option_composes(group):
+    in_defaults = _groups_in_root_defaults()
+    task = [] if group == "task" else ["+task=gather"]
+    options = _options(group)
+    assert options, f"conf/{group} has no options"
+    for opt in options:
+        prefix = "" if group in in_defaults else "+"
+        cfg = _compose([*task, f"{prefix}{group}={opt}"])
+        assert group in cfg and cfg[group] is not None, (group, opt)
+        choice = _compose([*task, f"{prefix}{group}={opt}"], hydra_cfg=True).hydra.runtime.choices[group]
+        assert choice == opt
+
+
+@pytest.mark.parametrize("launcher", ["basic", "joblib", "submitit_local", "submitit_slurm", "slurm"])
+def test_launcher_configs_compose(launcher):
+    cfg = _compose(["+experiment=smoke", f"hydra/launcher={launcher}"], hydra_cfg=True)
+    assert cfg.hydra.launcher._target_
+    if launcher == "slurm":  # the shipped SLURM config: submitit's SLURM launcher with our defaults
+        assert cfg.hydra.launcher._target_.endswith("SlurmLauncher")
+        assert cfg.hydra.launcher.timeout_min == 60 and cfg.hydra.launcher.array_parallelism == 64
+
+
+def test_presets_expand_to_the_papers_grids():
+    assert set(_options("experiment")) >= {"table1", "table2", "letters", "smoke"}
+    t1 = _grid("table1")
+    assert len(t1) == 5 * 10 * 3                    # inits x gather targets x planners
+    t2 = _grid("table2")
+    assert len(t2) == 3 * 5 * 3 * 3                 # SEP-2/3/4 x inits x 3 targets x planners
+    letters = _grid("letters")
+    assert len(letters) == 6 * 3
+    assert {o for job in letters for o in job if o.startswith("task.letter=")} == {
+        f"task.letter={c}" for c in "ETHASL"}
+    assert len(_grid("smoke")) == 4
+    # the paper's budgets: 30 sweeps from blob1/blob2/gaussian, 50 from blob4/uniform and for letters
+    budgets = {}
+    for job in t1[::3] + t2[::9] + letters[:1]:
+        ep = build(_compose([*job, *BASE]))
+        budgets[(ep.meta["task"][:6], ep.meta["init"])] = ep.sweeps
+    assert budgets[("gather", "blob1")] == budgets[("gather", "gaussian")] == 30
+    assert budgets[("gather", "blob4")] == budgets[("gather", "uniform")] == 50
+    assert budgets[("sep2", "blob2")] == 30 and budgets[("sep2", "uniform")] == 50
+    assert budgets[("letter", "blob1")] == 50
+
+
+def test_gather_targets_differ_by_seed_and_agree_across_planners_and_inits():
+    centres = {}
+    for seed in range(10):
+        for init in ("blob1", "uniform"):
+            ep = build(_compose(["+experiment=table1", f"init={init}", f"seed={seed}", *BASE]))
+            ep.world.reset(ep.init)
+            initial = ep.world.observe()
+            target = ep.task.target(initial, np.random.default_rng([seed, 1]))  # as episode.run draws it
+            centres[(seed, init)] = ep.task.centres_m[0]
+            assert target.volume_m3 == pytest.approx(initial.volume_m3)
+    for seed in range(10):
+        np.testing.assert_allclose(centres[(seed, "blob1")], centres[(seed, "uniform")])
+    assert len({tuple(np.round(centres[(s, "blob1")], 6)) for s in range(10)}) == 10
+
+
+def test_unknown_preset_lists_the_presets():
+    r = _cli("-m", "+experiment=tabel1", *BASE)
+    assert r.returncode != 0
+    text = r.stdout + r.stderr
+    assert "experiment/tabel1" in text
+    for name in ("letters", "smoke", "table1", "table2"):
+        assert name in text
+
+
+# -- the job function ----------------------------------------------------------------------------
+
+def test_run_job_skips_finished_and_refuses_other_configs(tmp_path, capsys):
+    cfg = _compose(["+task=gather", "planner=max_ot", "sweeps=2", "rerun.enabled=false", *BASE])
+    status, first = run_job(cfg, tmp_path, multirun=True)
+    assert status == FINISHED and (tmp_path / "summary.json").is_file()
+    before = (tmp_path / "summary.json").read_bytes()
+    status, again = run_job(cfg, tmp_path, multirun=True)
+    assert status == SKIPPED and again["final_emd_mm"] == first["final_emd_mm"]
+    assert "skipped (finished earlier)" in capsys.readouterr().out
+    assert (tmp_path / "summary.json").read_bytes() == before
+    # a progress-bar or logger change is not a different run
+    assert finished_summary(tmp_path, _compose(["+task=gather", "planner=max_ot", "sweeps=2", *BASE[:1]]))
+    other = _compose(["+task=gather", "planner=max_ot", "sweeps=3", "rerun.enabled=false", *BASE])
+    with pytest.raises(ResumeError, match="sweeps: 2 vs 3"):
+        finished_summary(tmp_path, other)
+    assert run_job(other, tmp_path, multirun=True)[0] == FAILED
+    assert (tmp_path / "summary.json").read_bytes() == before  # never overwritten
+    # resume=false runs it again; a single (non-multirun) run never skips
+    assert run_job(_compose(["+task=gather", "planner=max_ot", "sweeps=2", "resume=false",
+                             "rerun.enabled=false", *BASE]), tmp_path, multirun=True)[0] == FINISHED
+    assert run_job(cfg, tmp_path, multirun=False)[0] == FINISHED
+
+
+def test_failed_job_in_a_multirun_leaves_failed_json(tmp_path):
+    cfg = _compose(["+task=gather", "sweeps=-1", "rerun.enabled=false", *BASE])
+    status, _ = run_job(cfg, tmp_path, multirun=True)
+    assert status == FAILED
+    rec = json.loads((tmp_path / "failed.json").read_text())
+    assert rec["status"] == "config_error" and "sweeps=-1" in rec["error"]
+    assert rec["config"]["sweeps"] == -1 and not (tmp_path / "summary.json").exists()
+    # fixed and re-run: the stale failure goes away
+    good = _compose(["+task=gather", "sweeps=1", "rerun.enabled=false", *BASE])
+    assert run_job(good, tmp_path, multirun=True)[0] == FINISHED
+    assert not (tmp_path / "failed.json").exists()
+
+
+# -- launchers and kill-and-resume ----------------------------------------------------------------
+
+def test_submitit_local_multirun(tmp_path):
+    sweep = tmp_path / "grid"
+    r = _cli("-m", "+experiment=smoke", "planner=max_ot", "sweeps=1", "rerun.enabled=false",
+             "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=5", f"hydra.sweep.dir={sweep}",
+             *BASE, timeout=180)
+    assert r.returncode == 0, r.stdout + r.stderr
+    summaries = sorted(sweep.glob("*/summary.json"))
+    assert len(summaries) == 2
+    assert {json.loads(p.read_text())["seed"] for p in summaries} == {0, 1}
+
+
+def _check_run_files(run_dir: Path, sweeps: int) -> None:
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["sweeps_done"] == sweeps
+    rows = list(csv.DictReader(open(run_dir / "metrics.csv")))
+    assert [int(r["step"]) for r in rows] == list(range(sweeps + 1))
+    assert float(rows[-1]["emd_mm"]) == pytest.approx(s["final_emd_mm"], abs=1e-6)
+    assert len((run_dir / "steps.jsonl").read_text().splitlines()) == sweeps
+    with np.load(run_dir / "heightmaps.npz") as z:
+        assert z["final"].shape == z["target"].shape
+    assert (run_dir / "run.rrd").stat().st_size > 0
+
+
+def test_kill_and_resume_multirun(tmp_path):
+    sweep = tmp_path / "grid"
+    sweeps = 8
+    # uniform at 1.25 cm: big enough OT problems that each job takes about a second
+    args = ["-m", "+experiment=smoke", "planner=ours", "seed=0,1,2", "init=uniform",
+            "workspace.resolution_m=0.0125", f"sweeps={sweeps}", f"hydra.sweep.dir={sweep}", *BASE]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([PY, "-m", "sandsim", *args], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 90
+        while not list(sweep.glob("*/summary.json")):
+            assert proc.poll() is None, proc.stdout.read().decode()
+            assert time.monotonic() < deadline, "no job finished in 90 s"
+            time.sleep(0.01)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the multirun's own process group, started above
+        proc.wait()
+        proc.stdout.close()
+    done_before = {p.parent.name: p.read_bytes() for p in sweep.glob("*/summary.json")}
+    assert 1 <= len(done_before) < 3, "the kill came after the whole grid finished"
+    for p in sweep.glob("*/summary.json"):
+        _check_run_files(p.parent, sweeps)
+
+    r = _cli(*args)
+    assert r.returncode == 0, r.stdout + r.stderr
+    skipped = [line for line in r.stdout.splitlines() if line.startswith("skipped (finished earlier)")]
+    assert len(skipped) == len(done_before)
+    for name in done_before:
+        assert any(line.endswith(name) for line in skipped)
+    assert "3 finished, 0 failed, 0 unfinished" in r.stdout
+    runs = sorted(p.parent for p in sweep.glob("*/summary.json"))
+    assert len(runs) == 3
+    for run_dir in runs:
+        _check_run_files(run_dir, sweeps)
+        assert not list(run_dir.glob(".run.rrd.partial"))
+        if run_dir.name in done_before:  # finished results are kept byte for byte
+            assert (run_dir / "summary.json").read_bytes() == done_before[run_dir.name]
+    assert {json.loads((d / "summary.json").read_text())["seed"] for d in runs} == {0, 1, 2}

@@ -81,8 +81,10 @@ def _check_pair(source: HeightMap, target: HeightMap) -> None:
 
 
 def _cost_matrix(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
-    diff = a_xy[:, None, :] - b_xy[None, :, :]
-    return np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    """Euclidean ground cost ``c_ij = ||a_i - b_j||`` (metres), C-ordered float64 as ot.emd wants."""
+    from scipy.spatial.distance import cdist
+
+    return cdist(a_xy, b_xy, "euclidean")
 
 
 def transport_plan(

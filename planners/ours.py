@@ -15,6 +15,12 @@
    where the transport map sends it (overshoot, weighted by ``alpha_minus``).
 4. Return the best-scoring candidate. All candidates are scored at once as a candidates x edges
    array (no Python loop over candidates).
+
+Option beyond the paper (off by default): ``back_offsets_m`` adds, for every sampled edge, candidates
+whose start lies that far *behind* ``X_S,i`` along the edge direction (never leaving the workspace),
+with the same ends. They are scored by the same ``g(T, a)``, so the planner can choose a sweep that
+also collects the material lying behind the sampled cell. The paper's candidate set is
+``back_offsets_m = (0,)``.
 """
 
 from __future__ import annotations
@@ -59,15 +65,19 @@ class OursPlanner(Planner):
         delta_refine_m: spacing of the interpolated sweep ends, metres.
         delta_min_m: shortest sweep considered, metres (``None``: one cell).
         solver, ot_mode: see :func:`planners.ot.transport_plan`.
-        start_offset_m: start each sweep this far behind ``X_S,i`` (0 in the paper), so the blade
-            lands behind the sampled cell's material instead of on its centre.
+        start_offset_m: shift the chosen sweep's start this far back after scoring (0 in the paper),
+            so the blade lands behind the sampled cell's material instead of on its centre; the score
+            does not see this shift.
+        back_offsets_m: distances (metres, >= 0) by which every candidate's start is also moved back
+            along its edge, each giving a further scored candidate; starts stop at the workspace
+            boundary. ``(0,)`` (default) is the paper's candidate set.
     """
 
     name = "ours"
 
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = "pot",
-                 ot_mode: str = "full", start_offset_m: float = 0.0, **kw):
+                 ot_mode: str = "full", start_offset_m: float = 0.0, back_offsets_m=(0.0,), **kw):
         super().__init__(**kw)
         if alpha_plus < 0 or alpha_minus < 0:
             raise ValueError("planner.alpha_plus and planner.alpha_minus must be non-negative")
@@ -88,9 +98,21 @@ class OursPlanner(Planner):
         self.ot_mode = ot_mode
         check_solver(solver, ot_mode)
         self.start_offset_m = float(start_offset_m)
+        try:
+            backs = np.unique(np.asarray([float(b) for b in back_offsets_m], dtype=float))
+        except (TypeError, ValueError):
+            raise ValueError(f"planner.back_offsets_m must be a list of distances in metres, got {back_offsets_m!r}") from None
+        if backs.size == 0 or not np.all(np.isfinite(backs)) or np.any(backs < 0):
+            raise ValueError(f"planner.back_offsets_m must be a non-empty list of non-negative metres, "
+                             f"got {back_offsets_m!r}")
+        self.back_offsets_m = tuple(float(b) for b in backs)
 
-    def candidates(self, plan, delta_min: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """Sampled candidate sweeps ``(starts (C, 2), ends (C, 2))`` from the transport plan."""
+    def candidates(self, plan, delta_min: float, rng: np.random.Generator,
+                   workspace_m=None) -> tuple[np.ndarray, np.ndarray]:
+        """Sampled candidate sweeps ``(starts (C, 2), ends (C, 2))`` from the transport plan.
+
+        ``workspace_m`` = ``(x_min, x_max, y_min, y_max)`` bounds the backed-off starts (needed only
+        when ``back_offsets_m`` holds a positive distance)."""
         lengths = plan.edge_lengths_m
         nontrivial = np.flatnonzero(lengths >= max(delta_min, 1e-12))
         if nontrivial.size == 0:
@@ -104,14 +126,33 @@ class OursPlanner(Planner):
             d = np.arange(self.delta_refine_m, length, self.delta_refine_m)
             d = np.append(d[d >= delta_min], length)
             u = (x1 - x0) / length
-            starts.append(np.broadcast_to(x0, (d.size, 2)))
-            ends.append(x0 + d[:, None] * u)
+            for back in self._backs(x0, u, workspace_m):
+                starts.append(np.broadcast_to(x0 - back * u, (d.size, 2)))
+                ends.append(x0 + d[:, None] * u)
         return np.concatenate(starts), np.concatenate(ends)
+
+    def _backs(self, x0: np.ndarray, u: np.ndarray, workspace_m) -> list[float]:
+        """The distinct back-off distances for a start ``x0`` and unit direction ``u``, each cut where
+        the ray ``x0 - t u`` leaves the workspace."""
+        if self.back_offsets_m == (0.0,):
+            return [0.0]
+        if workspace_m is None:
+            raise ValueError("OursPlanner.candidates: back_offsets_m needs the workspace bounds")
+        x_min, x_max, y_min, y_max = workspace_m
+        t_max = np.inf
+        for k, (lo, hi) in enumerate(((x_min, x_max), (y_min, y_max))):
+            step = -u[k]
+            if step > 1e-12:
+                t_max = min(t_max, (hi - x0[k]) / step)
+            elif step < -1e-12:
+                t_max = min(t_max, (lo - x0[k]) / step)
+        t_max = max(float(t_max), 0.0)
+        return sorted({min(b, t_max) for b in self.back_offsets_m})
 
     def _plan(self, current: HeightMap, target: HeightMap, rng: np.random.Generator) -> Sweep:
         plan = transport_plan(current, target, solver=self.solver, mode=self.ot_mode)
         delta_min = current.resolution_m if self.delta_min_m is None else self.delta_min_m
-        starts, ends = self.candidates(plan, delta_min, rng)
+        starts, ends = self.candidates(plan, delta_min, rng, self.workspace_for(current))
         scores = score_sweeps(starts, ends, self.width_m, plan.src_xy_m, plan.tgt_xy_m, plan.mass,
                               self.alpha_plus, self.alpha_minus)
         best = int(np.argmax(scores))

@@ -10,3 +10,4 @@ width_m: 0.07          # spatula width, m
 solver: pot            # pot (network simplex) | highs | clarabel
 ot_mode: full          # full (the paper) | excess (same cost, smaller problem)
 start_offset_m: 0.0    # start this far behind the sampled cell (0 in the paper), m
+back_offsets_m: [0.0]  # also score candidates whose start is this far back along the edge, m ([0.0]: the paper)

@@ -171,12 +171,13 @@ def collect_runs(root) -> list[RunRecord]:
 # -- checking ----------------------------------------------------------------------------------------
 
 def check_consistent(records: list[RunRecord]) -> None:
-    """Raise :class:`ReportError` unless the runs differ only along the table axes: the shared part of
-    their configs must agree, and each planner / init / task option must have one configuration."""
+    """Raise :class:`ReportError` unless the finished runs differ only along the table axes: the shared
+    part of their configs must agree, each planner / init / task option must have one configuration, and
+    no job may appear twice."""
     groups: dict[str, dict[str, list[tuple[dict, str]]]] = {}
     ident: dict[tuple, str] = {}
     for r in records:
-        if not r.config:
+        if r.state != "finished" or not r.config:  # failures are listed, whatever their config
             continue
         c = comparable_config(r.config)
         shared = {k: v for k, v in c.items() if k not in AXES}
@@ -185,12 +186,11 @@ def check_consistent(records: list[RunRecord]) -> None:
             node = dict(c.get(axis) or {})
             node.pop("seed", None)
             groups.setdefault(axis, {}).setdefault(str(node.get("name")), []).append((node, r.name))
-        if r.state == "finished":
-            if r.identity in ident:
-                raise ReportError(
-                    f"cannot tabulate: runs {ident[r.identity]} and {r.name} are the same job "
-                    f"(task, planner, init, seed, task.seed = {r.identity}); keep one of them")
-            ident[r.identity] = r.name
+        if r.identity in ident:
+            raise ReportError(
+                f"cannot tabulate: runs {ident[r.identity]} and {r.name} are the same job "
+                f"(task, planner, init, seed, task.seed = {r.identity}); keep one of them")
+        ident[r.identity] = r.name
     problems = []
     for axis, by_name in groups.items():
         for name, items in by_name.items():

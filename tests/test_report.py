@@ -1,0 +1,143 @@
+"""A 2 planners x 2 seeds multirun with the joblib launcher, and the report on it."""
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sandsim.report import ReportError, collect_runs, main, write_report
+
+ROOT = Path(__file__).resolve().parent.parent
+PY = sys.executable
+SWEEPS = 3
+
+
+def _cli(*args, module="sandsim", timeout=180):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.run([PY, "-m", module, *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory):
+    sweep = tmp_path_factory.mktemp("multirun") / "smoke"
+    r = _cli("-m", "+experiment=smoke", "backend=push_model", "progress=false", f"sweeps={SWEEPS}",
+             "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={sweep}")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "4 finished, 0 failed, 0 unfinished" in r.stdout
+    return sweep
+
+
+def _summaries(sweep):
+    return [json.loads(p.read_text()) for p in sorted(sweep.glob("*/summary.json"))]
+
+
+def _copy(grid, tmp_path):
+    dst = tmp_path / "copy"
+    shutil.copytree(grid, dst, ignore=shutil.ignore_patterns("report"))
+    return dst
+
+
+def test_joblib_grid_finished_every_job(grid):
+    summaries = _summaries(grid)
+    assert sorted((s["planner"], s["seed"]) for s in summaries) == [
+        ("max_ot", 0), ("max_ot", 1), ("ours", 0), ("ours", 1)]
+    assert all(s["backend"] == "push_model" and s["sweeps_done"] == SWEEPS for s in summaries)
+    assert all((p.parent / "run.rrd").is_file() for p in grid.glob("*/summary.json"))
+    # same seed -> same start and target for both planners
+    init = {(s["planner"], s["seed"]): s["initial_emd_mm"] for s in summaries}
+    assert init[("ours", 0)] == init[("max_ot", 0)] and init[("ours", 1)] == init[("max_ot", 1)]
+
+
+def test_report_numbers_match_the_summaries(grid):
+    r = _cli(str(grid), module="sandsim.report")
+    assert r.returncode == 0, r.stderr
+    out = grid / "report"
+    assert "Table I: GATHER" in r.stdout and "| **1-blob** |" in r.stdout
+    for name in ("report.md", "runs.csv", "table_gather.csv", "fig_gather_blob1.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert (out / "fig_gather_blob1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = {(row["row"], row["column"]): row for row in csv.DictReader(open(out / "table_gather.csv"))}
+    summaries = _summaries(grid)
+    for planner in ("ours", "max_ot"):
+        final = [s["final_emd_mm"] for s in summaries if s["planner"] == planner]
+        med, q05, q95 = np.percentile(final, [50, 5, 95])
+        row = rows[("blob1", planner)]
+        assert int(row["n"]) == 2
+        assert float(row["median_emd_mm"]) == pytest.approx(med, abs=1e-6)
+        assert float(row["q05_emd_mm"]) == pytest.approx(q05, abs=1e-6)
+        assert float(row["q95_emd_mm"]) == pytest.approx(q95, abs=1e-6)
+        ious = [s["final_iou"] for s in summaries if s["planner"] == planner]
+        assert float(row["median_final_iou"]) == pytest.approx(np.median(ious), abs=1e-6)
+        assert f"{med:.1f} [{q05:.1f}, {q95:.1f}]" in r.stdout
+    initial = sorted({s["initial_emd_mm"] for s in summaries})
+    assert int(rows[("blob1", "initial")]["n"]) == 2
+    assert float(rows[("blob1", "initial")]["median_emd_mm"]) == pytest.approx(np.median(initial), abs=1e-6)
+    runs = list(csv.DictReader(open(out / "runs.csv")))
+    assert len(runs) == 4 and {r["state"] for r in runs} == {"finished"}
+
+
+def test_failed_unfinished_and_never_started_runs_are_listed(grid, tmp_path):
+    d = _copy(grid, tmp_path)
+    names = sorted(p.name for p in d.iterdir() if p.is_dir())
+    (d / names[0] / "summary.json").unlink()          # interrupted: neither summary nor failure
+    shutil.rmtree(d / names[1])                        # never started
+    failed = json.loads((d / names[2] / "summary.json").read_text())
+    (d / names[2] / "summary.json").unlink()
+    failed.update(status="failed", error="WorldError: the simulation blew up at sweep 2")
+    (d / names[2] / "failed.json").write_text(json.dumps(failed))
+    res = write_report(d)
+    states = {r.name: r.state for r in res["records"]}
+    assert states[names[0]] == "unfinished" and states[names[2]] == "failed" and states[names[3]] == "finished"
+    assert list(states.values()).count("not started") == 1
+    md = (d / "report" / "report.md").read_text()
+    assert "## Runs without a result" in md and names[0] in md and names[2] in md
+    assert "the simulation blew up" in md and "not started" in md
+    runs = {r["run"]: r["state"] for r in csv.DictReader(open(d / "report" / "runs.csv"))}
+    assert sorted(runs.values()) == ["failed", "finished", "not started", "unfinished"]
+    table = list(csv.DictReader(open(d / "report" / "table_gather.csv")))
+    assert sum(int(r["n"]) for r in table if r["column"] != "initial") == 1
+
+
+def test_report_refuses_mixed_configurations(grid, tmp_path):
+    d = _copy(grid, tmp_path)
+    one = sorted(d.glob("*/summary.json"))[0]
+    s = json.loads(one.read_text())
+    s["config"]["volume_m3"] = 2e-3
+    one.write_text(json.dumps(s))
+    with pytest.raises(ReportError, match="(?s)mix configurations.*volume_m3"):
+        write_report(d)
+    s["config"]["volume_m3"] = 1e-3
+    s["config"]["planner"]["width_m"] = 0.1
+    one.write_text(json.dumps(s))
+    with pytest.raises(ReportError, match=f"(?s)planner .{s['planner']}.*width_m"):
+        write_report(d)
+    assert not (d / "report").exists()              # nothing half-written
+
+
+def test_report_refuses_duplicated_runs(grid, tmp_path):
+    d = _copy(grid, tmp_path)
+    first = sorted(p.parent for p in d.glob("*/summary.json"))[0]
+    shutil.copytree(first, d / "copy_of_first")
+    with pytest.raises(ReportError, match="same job"):
+        write_report(d)
+
+
+def test_report_bad_folders(tmp_path, capsys):
+    assert main([str(tmp_path / "missing")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main([str(tmp_path / "empty")]) == 2
+    assert "no runs in" in capsys.readouterr().err
+    with pytest.raises(ReportError, match="no runs"):
+        collect_runs(tmp_path / "empty")
+    job = tmp_path / "interrupted" / "0_gather_ours_blob1_s0"
+    (job / ".hydra").mkdir(parents=True)
+    with pytest.raises(ReportError, match="(?s)no finished runs.*unfinished"):
+        write_report(tmp_path / "interrupted")

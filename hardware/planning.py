@@ -1,0 +1,162 @@
+"""Sweep -> validated 1 kHz joint trajectory: geometry (:mod:`hardware.path`), IK
+(:mod:`hardware.ik`), timing (:mod:`hardware.timing`) and checks (:mod:`hardware.validate`)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hardware.errors import PlanningError
+from hardware.ik import solve_ik, track_path
+from hardware.kinematics import ArmSetup
+from hardware.path import SweepGeometry, blade_yaw, cartesian_segments, down_pose
+from hardware.timing import TimingLimits, Trajectory, concatenate, parameterize_segment
+from hardware.validate import Envelope, SweepSpec, validate_trajectory
+from planners.heightmap import Grid, Sweep
+
+__all__ = ["SweepMotionPlanner", "PlannedSweep"]
+
+
+@dataclass
+class PlannedSweep:
+    trajectory: Trajectory
+    spec: SweepSpec
+    report: dict = field(default_factory=dict)
+    plan_s: float = 0.0
+
+
+class SweepMotionPlanner:
+    """Plans and validates the motion of one sweep for an arm in the cell.
+
+    Args:
+        setup: robot model, base calibration and tool.
+        grid: the workspace; sweeps must lie in it (up to ``sweep_margin_m``).
+        geometry: heights, park point and sampling (:class:`~hardware.path.SweepGeometry`).
+        sweep_speed_mps: tool speed limit along the sweep; ``move_speed_mps`` elsewhere.
+        velocity_scale, acceleration_scale: fractions of the joint limits given to toppra.
+        cartesian_accel_mps2: tool acceleration limit given to toppra.
+        validation_margin: trajectories are validated against ``margin x`` the model's limits.
+        envelope_margin_m: the tool may leave the workspace rectangle by this much (to the park point).
+        envelope_z_max_m: highest tool height allowed (below the camera), metres.
+        min_sweep_length_m: shorter sweeps are refused.
+    """
+
+    def __init__(self, setup: ArmSetup, grid: Grid, geometry: SweepGeometry | None = None, *,
+                 sweep_speed_mps: float = 0.1, move_speed_mps: float = 0.25, velocity_scale: float = 0.5,
+                 acceleration_scale: float = 0.3, cartesian_accel_mps2: float = 1.0,
+                 validation_margin: float = 1.0, envelope_margin_m: float = 0.1, envelope_z_max_m: float = 0.6, sweep_margin_m: float = 1e-6,
+                 min_sweep_length_m: float = 0.005, filter_s=(0.02, 0.01), gridpoints: int = 60):
+        self.setup = setup
+        self.grid = grid
+        self.geometry = geometry or SweepGeometry()
+        m = setup.model
+        for nm, v, hi in (("sweep_speed_mps", sweep_speed_mps, m.cartesian_speed_max_mps),
+                          ("move_speed_mps", move_speed_mps, m.cartesian_speed_max_mps),
+                          ("cartesian_accel_mps2", cartesian_accel_mps2, m.cartesian_accel_max_mps2)):
+            if not 0 < v <= hi:
+                raise ValueError(f"backend.{nm}={v} must be in (0, {hi}] for robot model {m.name}")
+        for nm, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale),
+                      ("validation_margin", validation_margin)):
+            if not 0 < v <= 1:
+                raise ValueError(f"backend.{nm}={v} must be in (0, 1]")
+        self.sweep_speed_mps = float(sweep_speed_mps)
+        self.move_speed_mps = float(move_speed_mps)
+        self.limits = TimingLimits(m.dq_max_radps * velocity_scale, m.ddq_max_radps2 * acceleration_scale,
+                                   float(cartesian_accel_mps2), tuple(filter_s), int(gridpoints))
+        self.validation_margin = float(validation_margin)
+        self.sweep_margin_m = float(sweep_margin_m)
+        self.min_sweep_length_m = float(min_sweep_length_m)
+        rng = np.random.default_rng(12345)
+        lo, hi = m.q_min_rad, m.q_max_rad
+        mid, half = (lo + hi) / 2, (hi - lo) / 2
+        self._extra_seeds = [mid + 0.6 * half * rng.uniform(-1, 1, 7) for _ in range(8)]
+        x0, x1, y0, y1 = grid.extent_m
+        e = float(envelope_margin_m)
+        g = self.geometry
+        self.envelope = Envelope((x0 - e, x1 + e), (y0 - e, y1 + e),
+                                 (g.sweep_height_m - 1e-3, float(envelope_z_max_m)))
+        px, py = g.park_xy_m
+        if not (x0 - e <= px <= x1 + e and y0 - e <= py <= y1 + e):
+            raise ValueError(f"backend.geometry.park_xy_m={list(g.park_xy_m)} lies outside the workspace "
+                             f"envelope x in [{x0 - e}, {x1 + e}], y in [{y0 - e}, {y1 + e}] m")
+
+    def check_sweep(self, sweep: Sweep) -> None:
+        """Refuse sweeps outside the workspace or too short, before any IK."""
+        for nm, p in (("start", sweep.start_m), ("end", sweep.end_m)):
+            if not self.grid.contains(p[None], margin_m=-self.sweep_margin_m)[0]:
+                x0, x1, y0, y1 = self.grid.extent_m
+                raise PlanningError(f"sweep {nm} ({p[0]:.3f}, {p[1]:.3f}) m lies outside the reachable workspace "
+                                    f"x in [{x0}, {x1}], y in [{y0}, {y1}] m; refused before any motion")
+        if sweep.length_m < self.min_sweep_length_m:
+            raise PlanningError(f"sweep of {1000 * sweep.length_m:.1f} mm is shorter than "
+                                f"{1000 * self.min_sweep_length_m:.1f} mm; refused")
+
+    def plan(self, sweep: Sweep, q_measured) -> PlannedSweep:
+        """Plan the five segments from ``q_measured``, time them and validate the result.
+
+        Raises :class:`~hardware.errors.PlanningError` (or its subclasses) before any motion.
+        """
+        t0 = time.perf_counter()
+        self.check_sweep(sweep)
+        setup, g = self.setup, self.geometry
+        q_meas = np.asarray(q_measured, dtype=float)
+        if q_meas.shape != (7,) or not np.all(np.isfinite(q_meas)):
+            raise PlanningError(f"measured configuration must be 7 finite joint angles, got {q_measured!r}")
+        yaw = blade_yaw(sweep, g.reference_yaw_rad)
+        segs = cartesian_segments(sweep, g, yaw, self.sweep_speed_mps, self.move_speed_mps)
+        last_error: PlanningError | None = None
+        for seed in self.seeds(q_meas):
+            try:
+                parts = self._segments(segs, q_meas, seed)
+                break
+            except PlanningError as exc:  # this seed's branch fails somewhere: try the next seed
+                last_error = exc
+        else:
+            raise last_error
+        traj = concatenate(parts, setup.model.name)
+        spec = SweepSpec(sweep.start_m.copy(), sweep.end_m.copy(), g.sweep_height_m, yaw, self.sweep_speed_mps)
+        report = validate_trajectory(traj, setup, q_meas, sweep=spec, envelope=self.envelope,
+                                     margin=self.validation_margin)
+        report["duration_s"] = traj.duration_s
+        return PlannedSweep(traj, spec, report, time.perf_counter() - t0)
+
+    def seeds(self, q_meas: np.ndarray):
+        """IK seeds for the approach pose: the measured configuration, the home posture, then a fixed
+        set of spread-out configurations (deterministic, so planning is repeatable)."""
+        yield q_meas
+        yield self.setup.model.q_home_rad
+        yield from self._extra_seeds
+
+    def _segments(self, segs, q_meas: np.ndarray, seed: np.ndarray) -> list[Trajectory]:
+        setup = self.setup
+        # the approach pose from the seed, pulled towards the home posture
+        q_app = solve_ik(setup, segs[0].poses[0], seed, q_rest=setup.model.q_home_rad)
+        n_transit = max(3, int(np.ceil(np.abs(q_app - q_meas).max() / 0.02)) + 1)
+        u = np.linspace(0.0, 1.0, n_transit)[:, None]
+        q_transit = q_meas + u * (q_app - q_meas)
+        parts = []
+        tr = parameterize_segment(q_transit, setup.tool_position(q_transit), self.move_speed_mps, self.limits,
+                                  setup.model.name, "transit")
+        if tr is not None:
+            parts.append(tr)
+        q = q_app
+        for seg in segs:
+            qs = track_path(setup, seg.poses, q)
+            part = parameterize_segment(qs, seg.poses[:, :3, 3], seg.speed_max_mps, self.limits,
+                                        setup.model.name, seg.name)
+            if part is not None:
+                parts.append(part)
+            q = qs[-1]
+        return parts
+
+    def validate(self, planned: PlannedSweep, q_measured) -> dict:
+        """Re-validate a planned sweep against a (fresh) measured configuration."""
+        return validate_trajectory(planned.trajectory, self.setup, q_measured, sweep=planned.spec,
+                                   envelope=self.envelope, margin=self.validation_margin)
+
+    def home_pose(self) -> np.ndarray:
+        """The park pose (tool above the park point, blade at the reference yaw)."""
+        g = self.geometry
+        return down_pose([*g.park_xy_m, g.clearance_height_m], g.reference_yaw_rad)

@@ -1,0 +1,232 @@
+"""``backend=hardware``: sweeps on a Franka arm, observed by a depth camera.
+
+Per sweep (:meth:`HardwareWorld.execute`): read the measured configuration, plan the five-segment
+motion (:class:`hardware.planning.SweepMotionPlanner`), validate it against the robot model's
+limits, write ``trajectories/sweep_NNN.npz`` in the run folder, and only then (unless
+``dry_run``) send it. Everything vendor-specific is in :mod:`hardware` and imported when the chosen
+robot or camera is built.
+
+Choices (``conf/backend/hardware.yaml``):
+
+* ``robot``: ``fake`` (records commands; sweeps a push-model world along the forward kinematics
+  of what it executed), ``franky`` (franky-control), ``panda_py`` (panda-python), or ``none``
+  (only with ``dry_run``);
+* ``sensor``: ``fake`` (a virtual depth camera rendering the fake world), ``realsense``, ``replay``;
+* ``robot_model``: ``fer`` (Panda) or ``fr3`` (``conf/robot_model/``).
+
+Cell layout (defaults, documented in the README): the table frame is the workspace frame, the
+robot base sits at ``(0.25, -0.25, 0)`` m — centred 0.25 m behind the workspace's near edge, table
+top at base height — facing the workspace (yaw +90 deg), so the whole 0.5 m x 0.5 m workspace is
+reachable with the blade vertical.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, Grid, HeightMap, Sweep
+from sandsim.inits import InitialDistribution
+from sandsim.io import atomic_save_npz
+from sandsim.world import World, WorldError
+
+__all__ = ["HardwareWorld", "ROBOTS", "SENSORS"]
+
+log = logging.getLogger("sandsim.hardware")
+
+ROBOTS = ("fake", "franky", "panda_py", "none")
+SENSORS = ("fake", "realsense", "replay")
+
+
+class HardwareWorld(World):
+    """A real (or fake) robot cell as a :class:`~sandsim.world.World`. See the module docstring."""
+
+    name = "hardware"
+
+    def __init__(self, grid: Grid, volume_m3: float, robot: str = "fake", robot_model: str = "fr3",
+                 sensor: str = "fake", dry_run: bool = False, hostname: str | None = None, realtime: bool = True,
+                 replay_path: str | None = None, replay_frame: str = "table",
+                 base_xyz_m=(0.25, -0.25, 0.0), base_rpy_rad=(0.0, 0.0, np.pi / 2),
+                 tool_xyz_m=(0.0, 0.0, 0.25), tool_rpy_rad=(0.0, 0.0, 0.0),
+                 spatula_width_m: float = DEFAULT_SPATULA_WIDTH_M, geometry: dict | None = None,
+                 motion: dict | None = None, camera: dict | None = None, fusion: dict | None = None,
+                 fake: dict | None = None, franky: dict | None = None, **_ignored):
+        super().__init__(grid, volume_m3)
+        from hardware.ik import solve_ik
+        from hardware.kinematics import ArmSetup, load_robot_model, pose_matrix
+        from hardware.path import SweepGeometry
+        from hardware.planning import SweepMotionPlanner
+
+        if robot not in ROBOTS:
+            raise ValueError(f"backend.robot={robot!r}; choose one of {list(ROBOTS)}")
+        if sensor not in SENSORS:
+            raise ValueError(f"backend.sensor={sensor!r}; choose one of {list(SENSORS)}")
+        if robot == "none" and not dry_run:
+            raise ValueError("backend.robot=none: no robot to move; set backend.robot=fake|franky|panda_py "
+                             "or backend.dry_run=true")
+        self.dry_run = bool(dry_run)
+        self.model = load_robot_model(robot_model)
+        self.setup = ArmSetup(self.model, pose_matrix(base_xyz_m, base_rpy_rad), pose_matrix(tool_xyz_m, tool_rpy_rad))
+        geometry = dict(geometry or {})
+        if geometry.get("reference_yaw_rad") is None:
+            T_home = self.setup.tool_pose(self.model.q_home_rad)
+            geometry["reference_yaw_rad"] = float(np.arctan2(T_home[1, 0], T_home[0, 0]))
+        if "park_xy_m" in geometry:
+            geometry["park_xy_m"] = tuple(float(v) for v in geometry["park_xy_m"])
+        try:
+            geom = SweepGeometry(**geometry)
+        except TypeError as exc:
+            raise ValueError(f"backend.geometry: {exc}") from None
+        try:
+            self.planner = SweepMotionPlanner(self.setup, grid, geom, **dict(motion or {}))
+        except TypeError as exc:
+            raise ValueError(f"backend.motion: {exc}") from None
+        self.spatula_width_m = float(spatula_width_m)
+        # the park configuration: where fake robots start and dry runs plan from
+        q_park = None
+        for seed in self.planner.seeds(self.model.q_home_rad):
+            try:
+                q_park = solve_ik(self.setup, self.planner.home_pose(), seed)
+                break
+            except WorldError:
+                continue
+        if q_park is None:
+            raise ValueError(f"backend.geometry.park_xy_m={list(geom.park_xy_m)} is not reachable by {robot_model}")
+        self.q_park = q_park
+        fake = dict(fake or {})
+        # the fake world: material the fake camera sees and fake (or simulated) robots sweep
+        self.scene = None
+        if robot == "fake" or sensor == "fake":
+            from sandsim.backends.push_model import PushModelWorld
+
+            self.scene = PushModelWorld(grid, volume_m3, keep_lateral=bool(fake.get("keep_lateral", True)))
+        self.contact_tol_m = float(fake.get("contact_tol_m", 0.002))
+        self.sensor_name = sensor
+        self.source = self._make_sensor(sensor, grid, dict(camera or {}), dict(fusion or {}), replay_path,
+                                        replay_frame, int(fake.get("seed", 0)))
+        self.robot_name = robot
+        self.robot = self._make_robot(robot, hostname, realtime, fake, dict(franky or {}))
+        self.out_dir: Path | None = None
+        self.sweeps_planned = 0
+        self.last_plan = None
+
+    # -- construction helpers ------------------------------------------------------------------
+    def _make_sensor(self, sensor, grid, camera, fusion, replay_path, replay_frame, seed):
+        from hardware.kinematics import pose_matrix
+        from hardware.sensors import DepthHeightMapSource, FakeDepthCamera, RealSenseCamera, ReplaySource
+        from sandsim.sensing import pinhole_intrinsics
+
+        T_table_cam = pose_matrix(camera.get("xyz_m", (0.25, 0.25, 0.9)), camera.get("rpy_rad", (np.pi, 0.0, 0.0)))
+        frames = int(camera.get("frames", 3))
+        if sensor == "replay":
+            return ReplaySource(replay_path, grid, T_table_cam, replay_frame, **fusion)
+        if sensor == "realsense":
+            cam = RealSenseCamera(int(camera.get("width_px", 640)), int(camera.get("height_px", 480)),
+                                  int(camera.get("fps", 30)), camera.get("serial"))
+            return DepthHeightMapSource(cam, grid, T_table_cam, frames, **fusion)
+        w, h = int(camera.get("width_px", 320)), int(camera.get("height_px", 240))
+        K = pinhole_intrinsics(w, h, float(camera.get("fov_x_rad", np.radians(60.0))))
+        cam = FakeDepthCamera(self.scene.observe, K, T_table_cam, (h, w), float(camera.get("noise_m", 0.001)), seed)
+        return DepthHeightMapSource(cam, grid, T_table_cam, frames, **fusion)
+
+    def _make_robot(self, robot, hostname, realtime, fake, franky):
+        from hardware.robots import FakeRobot, FrankyRobot, PandaPyRobot
+
+        if robot == "none":
+            return None
+        if robot == "fake":
+            return FakeRobot(self.model.name, self.q_park, fake.get("fault_at_s"), fake.get("fault_kind", "reflex"),
+                             on_motion=self._follow_motion)
+        if not hostname:
+            raise ValueError(f"backend.robot={robot} needs backend.hostname (the robot's FCI address)")
+        if robot == "franky":
+            return FrankyRobot(self.model.name, hostname, realtime=bool(realtime), **franky)
+        return PandaPyRobot(self.model.name, hostname)
+
+    # -- World API ----------------------------------------------------------------------------
+    def set_output_dir(self, path) -> None:
+        """Where ``trajectories/sweep_NNN.npz`` go (the episode's run folder)."""
+        self.out_dir = Path(path)
+
+    def reset(self, init: InitialDistribution) -> None:
+        if self.scene is not None:
+            self.scene.reset(init)
+        else:
+            log.info("hardware reset: observing the material as laid out in the cell")
+        self.source.reset()
+        self.sweeps_planned = 0
+
+    def observe(self) -> HeightMap:
+        return self.source.observe()
+
+    def measured_q(self) -> np.ndarray:
+        return self.q_park.copy() if self.robot is None else self.robot.measured_q()
+
+    def execute(self, sweep: Sweep) -> dict:
+        q_meas = self.measured_q()
+        planned = self.planner.plan(sweep, q_meas)  # raises PlanningError before any motion
+        self.sweeps_planned += 1
+        self.last_plan = planned
+        traj = planned.trajectory
+        path = self._write_trajectory(planned, sweep)
+        info = {"dry_run": self.dry_run, "motion_s": traj.duration_s, "motion_plan_ms": 1000 * planned.plan_s,
+                **{k: v for k, v in planned.report.items() if k != "duration_s"}}
+        if path is not None:
+            info["trajectory"] = str(path.relative_to(self.out_dir))
+        log.info("sweep %d: %.2f s motion, planned in %.0f ms%s", self.sweeps_planned, traj.duration_s,
+                 1000 * planned.plan_s, " (dry run: not sent)" if self.dry_run else "")
+        if self.dry_run:
+            return info
+        # the measured configuration may have moved while planning: re-check the start
+        self.planner.validate(planned, self.robot.measured_q())
+        result = self.robot.execute(traj)  # RobotFault (a WorldError) stops the episode
+        if self.scene is not None and self.robot_name != "fake":
+            self._follow_motion(result)
+        info["tracking_error_max_rad"] = _tracking_error(result)
+        return info
+
+    def close(self) -> None:
+        for part in (self.robot, self.source):
+            if part is not None:
+                try:
+                    part.close()
+                except Exception as exc:  # closing must not hide the episode's own error
+                    log.warning("closing %s failed: %s", type(part).__name__, exc)
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _write_trajectory(self, planned, sweep: Sweep) -> Path | None:
+        if self.out_dir is None:
+            return None
+        t = planned.trajectory
+        path = self.out_dir / "trajectories" / f"sweep_{self.sweeps_planned:03d}.npz"
+        seg_names = list(t.segments)
+        atomic_save_npz(path, t=t.t, q=t.q, dq=t.dq, ddq=t.ddq, robot_model=np.array(t.robot_model),
+                        segment_names=np.array(seg_names), segment_bounds=np.array([t.segments[n] for n in seg_names]),
+                        sweep_start_m=sweep.start_m, sweep_end_m=sweep.end_m, dry_run=np.array(self.dry_run))
+        return path
+
+    def _follow_motion(self, result) -> None:
+        """Sweep the fake world along the forward kinematics of the executed joint positions: the blade
+        is in contact while its edge is within ``contact_tol_m`` of the sweep height; the longest
+        contact stretch becomes the executed sweep."""
+        if self.scene is None or len(result.q_measured) == 0:
+            return
+        p = self.setup.tool_position(np.asarray(result.q_measured))
+        contact = p[:, 2] <= self.planner.geometry.sweep_height_m + self.contact_tol_m
+        if not contact.any():
+            return
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], contact.astype(int), [0]])))
+        runs = edges.reshape(-1, 2)
+        a, b = runs[np.argmax(runs[:, 1] - runs[:, 0])]
+        start, end = p[a, :2], p[b - 1, :2]
+        if np.linalg.norm(end - start) > 1e-4:
+            self.scene.execute(Sweep(start, end, self.spatula_width_m))
+
+
+def _tracking_error(result) -> float:
+    q_c, q_m = np.asarray(result.q_commanded), np.asarray(result.q_measured)
+    if q_c.size == 0 or q_c.shape != q_m.shape:
+        return 0.0
+    return float(np.abs(q_c - q_m).max())

@@ -189,6 +189,8 @@ def run(cfg: DictConfig, out_dir) -> dict:
 def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if hasattr(ep.world, "set_output_dir"):  # worlds that write files of their own (hardware trajectories)
+        ep.world.set_output_dir(out)
     rng_target = np.random.default_rng([ep.seed, 1])
     rng_plan = np.random.default_rng([ep.seed, 2])
     summary: dict[str, Any] = dict(ep.meta)

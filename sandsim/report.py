@@ -251,8 +251,18 @@ def _planner_order(names) -> list[str]:
     return known + sorted(n for n in names if n not in PLANNER_LABELS)
 
 
+LETTER_ORDER = "ETHASL"  # the paper's letters, in its order
+
+
 def _row_order(rows) -> list[str]:
-    return sorted(rows, key=lambda r: (INIT_ORDER.index(r) if r in INIT_ORDER else len(INIT_ORDER), r))
+    def rank(r: str):
+        if r in INIT_ORDER:
+            return (INIT_ORDER.index(r), r)
+        if r[:1] in LETTER_ORDER and r[1:2] in ("", " "):
+            return (LETTER_ORDER.index(r[0]), r)
+        return (len(INIT_ORDER), r)
+
+    return sorted(rows, key=rank)
 
 
 def build_tables(records: list[RunRecord]) -> list[Table]:

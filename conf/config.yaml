@@ -3,6 +3,7 @@ defaults:
   - init: blob1
   - planner: ours
   - backend: push_model
+  - material: sand
   - _self_
 
 seed: 0             # seeds the initial distribution, the target and the planner's sampling

@@ -1,0 +1,120 @@
+"""``backend=sim``: the Taichi PBD granular simulator (the default backend).
+
+``reset`` spawns the initial distribution as particles (no overlaps) and lets them settle;
+``observe`` renders the virtual depth camera and fuses its point cloud into the 2 cm height map
+through :mod:`sandsim.sensing`; ``execute`` drives the spatula along the sweep. A simulation that
+blows up raises :class:`sandsim.world.WorldError` (the episode keeps its metrics so far).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planners.heightmap import Grid, HeightMap, Sweep
+from sandsim.inits import InitialDistribution
+from sandsim.world import World, WorldError
+
+__all__ = ["SimWorld"]
+
+
+def _plain(node) -> dict:
+    if node is None:
+        return {}
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(node, DictConfig):
+            return OmegaConf.to_container(node, resolve=True)
+    except ImportError:  # pragma: no cover
+        pass
+    return dict(node)
+
+
+class SimWorld(World):
+    """Particles on a table, swept by a kinematic spatula (see :mod:`sandsim.sim`).
+
+    Args:
+        grid, volume_m3: as for every :class:`~sandsim.world.World`.
+        material: a material name or mapping (``conf/material/<name>.yaml``).
+        arch: Taichi architecture (``cpu``, ``cuda``, ``vulkan``, ``auto``).
+        solver: :class:`~sandsim.sim.solver.SolverParams` fields.
+        spatula: :class:`~sandsim.sim.scene.SpatulaParams` fields.
+        camera: :class:`~sandsim.sim.camera.DepthCamera` fields plus ``frames`` (fused per observation).
+        walls: workspace walls keep the material on the table.
+        z_max_m: domain height (m).
+        initial_settle_s: at most this long to settle the initial distribution (s).
+
+    Every setting is checked here, before the episode runs.
+    """
+
+    name = "sim"
+
+    def __init__(self, grid: Grid, volume_m3: float, material="sand", arch: str = "cpu", solver=None, spatula=None,
+                 camera=None, walls: bool = True, z_max_m: float = 0.6, initial_settle_s: float = 4.0, **_ignored):
+        super().__init__(grid, volume_m3)
+        from sandsim.sim.camera import DepthCamera
+        from sandsim.sim.materials import load_material
+        from sandsim.sim.runtime import ARCHS
+        from sandsim.sim.scene import Scene, SpatulaParams
+        from sandsim.sim.solver import SolverParams
+
+        if arch not in ARCHS:
+            raise ValueError(f"backend.arch={arch!r} is not a Taichi architecture; valid: {', '.join(ARCHS)}")
+        self.material = load_material(material if material is not None else "sand")
+        params = SolverParams(**_plain(solver))
+        spat = SpatulaParams(**_plain(spatula))
+        cam = _plain(camera)
+        frames = int(cam.pop("frames", 1))
+        x0, x1, y0, y1 = grid.extent_m
+        cam.setdefault("centre_m", ((x0 + x1) / 2, (y0 + y1) / 2))
+        cam.setdefault("view_m", 1.2 * max(x1 - x0, y1 - y0))
+        self.scene = Scene(self.material, grid, params, spat, walls=walls, z_max_m=z_max_m,
+                           camera=DepthCamera(**cam), camera_frames=frames, arch=arch)
+        self.initial_settle_s = float(initial_settle_s)
+        self.n_particles = self.material.particles_for_volume(self.volume_m3)
+        cap = self.scene.capacity_for()
+        if self.n_particles > cap:
+            raise ValueError(f"volume_m3={self.volume_m3:g} needs {self.n_particles} particles of material "
+                             f"{self.material.name!r} (r = {self.material.radius_m * 1e3:.2f} mm), more than fit the "
+                             f"workspace up to z_max_m={z_max_m} ({cap})")
+        self._reset = False
+        self.reset_info: dict = {}
+
+    def reset(self, init: InitialDistribution) -> None:
+        from sandsim.sim.solver import SimulationError
+
+        rng = np.random.default_rng([int(init.seed), 99])
+        try:
+            self.scene.spawn(init, self.volume_m3, rng, settle=False)
+            self.reset_info = self.scene.settle(self.initial_settle_s)
+        except SimulationError as exc:
+            raise WorldError(f"sim: {exc}") from None
+        self._reset = True
+
+    def observe(self) -> HeightMap:
+        if not self._reset:
+            raise RuntimeError("SimWorld.observe() before reset()")
+        return self.scene.heightmap()
+
+    def execute(self, sweep: Sweep) -> dict:
+        from sandsim.sim.solver import SimulationError
+
+        if not self._reset:
+            raise RuntimeError("SimWorld.execute() before reset()")
+        try:
+            info = self.scene.execute_sweep(sweep)
+        except SimulationError as exc:
+            raise WorldError(f"sim: {exc}") from None
+        return info
+
+    def execute_tool_path(self, t_s, position_m, yaw_rad) -> dict:
+        """Replay an arbitrary spatula path (e.g. the forward kinematics of a joint trajectory)."""
+        from sandsim.sim.solver import SimulationError
+
+        try:
+            return self.scene.execute_tool_path(t_s, position_m, yaw_rad)
+        except SimulationError as exc:
+            raise WorldError(f"sim: {exc}") from None
+
+    def particles_m(self):
+        return self.scene.positions() if self._reset else None

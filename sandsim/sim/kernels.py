@@ -1,0 +1,512 @@
+"""Taichi kernels of the granular PBD solver (Macklin et al. 2014, "Unified Particle Physics for
+Real-Time Applications", ACM TOG 33(4); Sec. 4-6 and 7.1 for granular material).
+
+All kernels take ``ti.ndarray`` arguments, so one compiled kernel serves every scene size in a
+process (tests build many scenes), and live in this importable module (Hydra's joblib workers
+re-import kernels by module; a kernel defined in ``__main__`` cannot be re-read there).
+
+Per-particle state (``n`` particles, sorted by grid cell, bottom layer first):
+
+* ``x`` committed positions, ``p`` predicted positions x*, ``v`` velocities (m, m/s), ``xb``
+  positions at the last neighbour-list build, ``cnt`` the sleep counter (asleep when
+  ``cnt >= sleep_steps``), ``pid`` the particle's spawn index, ``flag`` per-substep contact flag;
+* ``nb[i, s]``/``nnb[i]`` the neighbour list (all particles within ``d + skin``), ``lam[i, s]``
+  the penetration of contact ``s`` summed over a substep's iterations (the normal measure of
+  position-level friction), ``lams[i, k]`` the same for the shapes (ground, wall, tool, cylinder).
+
+Parameters: one float array ``prm`` (kernel arguments of vector type cost ~0.15 ms each to
+set from Python, an array costs nothing), in blocks of 16: ``prm[0:16]`` (M) material,
+``prm[16:32]`` (S) shapes, ``prm[32:48]`` (T) more shapes, ``prm[48:54]`` the domain box
+(min corner, max corner) outside which a particle counts as escaped.
+
+* ``M`` material: 0 r, 1 d = 2r, 2 shock-propagation k (per diameter of height), 3 mu_s, 4 mu_k,
+  5/6 ground mu_s/mu_k, 7/8 tool mu_s/mu_k, 9/10 wall mu_s/mu_k;
+* ``S`` shapes: 0-3 wall box x0, x1, y0, y1, 4 walls on, 5 tool on, 6-10 tool pose now (bottom
+  edge centre x, y, z, cos yaw, sin yaw), 11-15 tool pose at the start of the substep;
+* ``T`` more shapes: 0 tool half thickness, 1 tool half width, 2 tool height, 3 cylinder on,
+  4/5 cylinder centre, 6 cylinder radius, 7 cylinder bottom z, 8 tool wake distance (m).
+"""
+
+
+
+import taichi as ti
+
+__all__ = ["MAX_NEIGHBOURS", "N_SHAPES"]
+
+#: Neighbour slots per particle; a dense random packing has about 9-12 particles within 1.25 d.
+MAX_NEIGHBOURS = 24
+#: Shape contact slots per particle: ground, wall, tool, cylinder.
+N_SHAPES = 4
+
+vec3 = ti.math.vec3
+P16 = ti.types.vector(16, ti.f32)
+V3A = ti.types.ndarray(dtype=ti.math.vec3, ndim=1)
+IA = ti.types.ndarray(dtype=ti.i32, ndim=1)
+IA2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+FA = ti.types.ndarray(dtype=ti.f32, ndim=1)
+FA2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+
+
+@ti.func
+def _share(zi: ti.f32, zj: ti.f32, k: ti.f32, d: ti.f32, j_asleep: ti.i32) -> ti.f32:
+    """Particle i's share ``w_i / (w_i + w_j)`` of a contact correction.
+
+    Shock propagation (Macklin et al. 2014, Sec. 7.1): for the contact solve the mass is scaled
+    as ``m*_i = m_i exp(-k h_i)``, ``h`` the height in particle diameters, so with equal masses the
+    share is the logistic ``1 / (1 + exp(-k (z_i - z_j) / d))`` (no overflow at any height). A
+    sleeping neighbour is immovable (``w_j = 0``, share 1).
+    """
+    s = 1.0
+    if j_asleep == 0:
+        s = 1.0 / (1.0 + ti.exp(-k * (zi - zj) / d))
+    return s
+
+
+@ti.func
+def _tool_contact(q: vec3, r: ti.f32, prm: ti.template(), now: ti.i32):
+    """Penetration ``r_eff - dist`` and horizontal push-out normal of a particle against the
+    spatula, a vertical box (blade) of half thickness ``prm[32 + 0]`` along the sweep, half width
+    ``prm[32 + 1]`` across it and height ``prm[32 + 2]`` above its bottom edge.
+
+    The push-out direction is horizontal: a sphere whose centre is ``dz`` below the bottom edge
+    touches it when its horizontal distance to the blade's footprint is below
+    ``sqrt(r^2 - dz^2)``, so the horizontal projection enforces exact non-penetration without
+    pressing grains into the table (which would fight the ground constraint).
+    """
+    o = 6 if now == 1 else 11
+    cx, cy, cz, c, s = prm[16 + o], prm[16 + o + 1], prm[16 + o + 2], prm[16 + o + 3], prm[16 + o + 4]
+    pen = -1.0
+    nrm = vec3(0.0, 0.0, 0.0)
+    dz = q.z - cz
+    if prm[16 + 5] > 0.5 and dz > -r and dz < prm[32 + 2] + r:
+        reff = r
+        if dz < 0.0:
+            reff = ti.sqrt(ti.max(r * r - dz * dz, 0.0))
+        dx, dy = q.x - cx, q.y - cy
+        lx = c * dx + s * dy
+        ly = -s * dx + c * dy
+        ex = ti.abs(lx) - prm[32 + 0]
+        ey = ti.abs(ly) - prm[32 + 1]
+        sx = 1.0 if lx >= 0.0 else -1.0
+        sy = 1.0 if ly >= 0.0 else -1.0
+        dist = 0.0
+        nlx, nly = 0.0, 0.0
+        if ex > 0.0 or ey > 0.0:
+            ox, oy = ti.max(ex, 0.0), ti.max(ey, 0.0)
+            dist = ti.sqrt(ox * ox + oy * oy)
+            nlx, nly = sx * ox / dist, sy * oy / dist
+        elif ex > ey:
+            dist, nlx = ex, sx
+        else:
+            dist, nly = ey, sy
+        pen = reff - dist
+        nrm = vec3(c * nlx - s * nly, s * nlx + c * nly, 0.0)
+    return pen, nrm
+
+
+@ti.func
+def _tool_motion(q: vec3, prm: ti.template()) -> vec3:
+    """Displacement over the substep of the spatula's material point now at ``q`` (m)."""
+    cx, cy, cz, c, s = prm[16 + 6], prm[16 + 7], prm[16 + 8], prm[16 + 9], prm[16 + 10]
+    px, py, pz, pc, ps = prm[16 + 11], prm[16 + 12], prm[16 + 13], prm[16 + 14], prm[16 + 15]
+    dx, dy = q.x - cx, q.y - cy
+    lx = c * dx + s * dy
+    ly = -s * dx + c * dy
+    prev = vec3(px + pc * lx - ps * ly, py + ps * lx + pc * ly, q.z - cz + pz)
+    return q - prev
+
+
+@ti.func
+def _static_shapes(q: vec3, r: ti.f32, prm: ti.template(), lams: ti.template(), i: ti.i32, acc: ti.i32) -> vec3:
+    """Project ``q`` out of the cylinder, the walls and the ground, in that order (static shapes
+    last, so a moving blade can never push a grain through the table); accumulate penetrations."""
+    if prm[32 + 3] > 0.5 and q.z > prm[32 + 7]:
+        ex = vec3(q.x - prm[32 + 4], q.y - prm[32 + 5], 0.0)
+        rr = ex.norm()
+        pen = rr - (prm[32 + 6] - r)
+        if pen > 0.0:
+            q -= pen * ex / rr
+            if acc == 1:
+                lams[i, 3] += pen
+    if prm[16 + 4] > 0.5:
+        pw = 0.0
+        if q.x < prm[16 + 0] + r:
+            pw += prm[16 + 0] + r - q.x
+            q.x = prm[16 + 0] + r
+        if q.x > prm[16 + 1] - r:
+            pw += q.x - (prm[16 + 1] - r)
+            q.x = prm[16 + 1] - r
+        if q.y < prm[16 + 2] + r:
+            pw += prm[16 + 2] + r - q.y
+            q.y = prm[16 + 2] + r
+        if q.y > prm[16 + 3] - r:
+            pw += q.y - (prm[16 + 3] - r)
+            q.y = prm[16 + 3] - r
+        if acc == 1 and pw > 0.0:
+            lams[i, 1] += pw
+    if q.z < r:
+        if acc == 1:
+            lams[i, 0] += r - q.z
+        q.z = r
+    return q
+
+
+@ti.func
+def _friction(rt: vec3, L: ti.f32, mu_s: ti.f32, mu_k: ti.f32, w: ti.f32) -> vec3:
+    """Position-level friction, Macklin et al. 2014 eqs. (23)-(24): the relative tangential
+    displacement ``rt`` is removed entirely while ``|rt| < mu_s * L`` (static), otherwise scaled
+    down by ``min(mu_k * L / |rt|, 1)`` (kinetic); particle i takes the share ``w``."""
+    lt = rt.norm()
+    corr = vec3(0.0, 0.0, 0.0)
+    if lt > 1e-12:
+        if lt < mu_s * L:
+            corr = -w * rt
+        else:
+            corr = -w * rt * ti.min(mu_k * L / lt, 1.0)
+    return corr
+
+
+# ----------------------------------------------------------------------------------------------
+# substep
+
+
+@ti.kernel
+def predict(x: V3A, p: V3A, v: V3A, cnt: IA, n: ti.i32, dt: ti.f32, g: ti.f32, sleep_steps: ti.i32):
+    """Symplectic Euler prediction ``v += dt g``, ``x* = x + dt v`` (Macklin et al. 2014, Alg. 1);
+    sleeping particles stay put."""
+    for i in range(n):
+        if cnt[i] >= sleep_steps:
+            p[i] = x[i]
+            v[i] = vec3(0.0, 0.0, 0.0)
+        else:
+            vi = v[i]
+            vi.z -= g * dt
+            v[i] = vi
+            p[i] = x[i] + dt * vi
+
+
+@ti.kernel
+def prestabilise(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, lams: FA2, n: ti.i32, prm: FA,
+                 sleep_steps: ti.i32):
+    """Pre-stabilisation (Macklin et al. 2014, Sec. 5.2): solve contacts on the current positions
+    x and apply the same correction to x and x*, which removes initial overlap without turning it
+    into velocity (spawned or deeply pressed piles do not explode)."""
+    r, d, k = prm[0], prm[1], prm[2]
+    for i in range(n):
+        if cnt[i] < sleep_steps:
+            xi = x[i]
+            x0 = xi
+            for s in range(nnb[i]):
+                j = nb[i, s]
+                dv = xi - x[j]
+                d2 = dv.dot(dv)
+                if d2 < d * d:
+                    dist = ti.sqrt(d2)
+                    nrm = vec3(0.0, 0.0, 1.0)
+                    if dist > 1e-9:
+                        nrm = dv / dist
+                    xi += _share(xi.z, x[j].z, k, d, ti.cast(cnt[j] >= sleep_steps, ti.i32)) * (d - dist) * nrm
+            xi = _static_shapes(xi, r, prm, lams, i, 0)
+            x[i] = xi
+            p[i] += xi - x0
+
+
+@ti.kernel
+def solve_contacts(p: V3A, cnt: IA, nb: IA2, nnb: IA, lam: FA2, lams: FA2, n: ti.i32, prm: FA,
+                   sleep_steps: ti.i32):
+    """One contact iteration on x*, in place (Gauss-Seidel order: particles are sorted by cell,
+    bottom layer first, and each contact's correction is applied at once).
+
+    Contact ``C = |x_i - x_j| - d >= 0`` (Macklin et al. 2014, eq. 21); each particle moves by its
+    shock-propagation share of the violation along the normal, writing only its own position (so
+    the parallel loop has no write races; reads of neighbours see partly updated positions, as in
+    chaotic relaxation). Then the moving spatula, then the static shapes.
+    """
+    r, d, k = prm[0], prm[1], prm[2]
+    for i in range(n):
+        if cnt[i] < sleep_steps:
+            pi = p[i]
+            for s in range(nnb[i]):
+                j = nb[i, s]
+                pj = p[j]
+                dv = pi - pj
+                d2 = dv.dot(dv)
+                if d2 < d * d:
+                    dist = ti.sqrt(d2)
+                    nrm = vec3(0.0, 0.0, 1.0)
+                    if dist > 1e-9:
+                        nrm = dv / dist
+                    c = d - dist
+                    pi += _share(pi.z, pj.z, k, d, ti.cast(cnt[j] >= sleep_steps, ti.i32)) * c * nrm
+                    lam[i, s] += c
+            pen, nrm = _tool_contact(pi, r, prm, 1)
+            if pen > 0.0:
+                pi += pen * nrm
+                lams[i, 2] += pen
+            pi = _static_shapes(pi, r, prm, lams, i, 1)
+            p[i] = pi
+
+
+@ti.kernel
+def friction(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, lam: FA2, lams: FA2, flag: IA, n: ti.i32, prm: FA,
+             sleep_steps: ti.i32):
+    """One friction pass after the contact iterations, with each contact's summed penetration as
+    the normal measure (Macklin et al. 2014, eqs. 23-24, applied once per substep: friction in
+    every iteration locked piles at about 45 degrees in an earlier prototype). Relative motion is
+    measured against the neighbour's motion, the table (static), the walls or the spatula's own
+    motion at the contact point. Clears the accumulators for the next substep."""
+    r, d, k = prm[0], prm[1], prm[2]
+    for i in range(n):
+        if cnt[i] < sleep_steps:
+            pi = p[i]
+            xi = x[i]
+            touched = 0
+            for s in range(nnb[i]):
+                L = lam[i, s]
+                if L > 0.0:
+                    touched = 1
+                    j = nb[i, s]
+                    pj = p[j]
+                    dv = pi - pj
+                    dist = dv.norm()
+                    if dist > 1e-9:
+                        nrm = dv / dist
+                        rel = (pi - xi) - (pj - x[j])
+                        rt = rel - rel.dot(nrm) * nrm
+                        w = _share(pi.z, pj.z, k, d, ti.cast(cnt[j] >= sleep_steps, ti.i32))
+                        pi += _friction(rt, L, prm[3], prm[4], w)
+                    lam[i, s] = 0.0
+            L = lams[i, 0]
+            if L > 0.0:  # table
+                touched = 1
+                rel = pi - xi
+                pi += _friction(vec3(rel.x, rel.y, 0.0), L, prm[5], prm[6], 1.0)
+                lams[i, 0] = 0.0
+            L = lams[i, 1]
+            if L > 0.0:  # walls: remove the normal component of every wall touched
+                touched = 1
+                rel = pi - xi
+                if pi.x < prm[16 + 0] + 1.01 * r or pi.x > prm[16 + 1] - 1.01 * r:
+                    rel.x = 0.0
+                if pi.y < prm[16 + 2] + 1.01 * r or pi.y > prm[16 + 3] - 1.01 * r:
+                    rel.y = 0.0
+                pi += _friction(rel, L, prm[9], prm[10], 1.0)
+                lams[i, 1] = 0.0
+            L = lams[i, 2]
+            if L > 0.0:  # spatula
+                touched = 1
+                pen, nrm = _tool_contact(pi, r * 1.01, prm, 1)
+                rel = (pi - xi) - _tool_motion(pi, prm)
+                rt = rel - rel.dot(nrm) * nrm
+                pi += _friction(rt, L, prm[7], prm[8], 1.0)
+                lams[i, 2] = 0.0
+            L = lams[i, 3]
+            if L > 0.0:  # lifting cylinder: treated like a wall
+                touched = 1
+                ex = vec3(pi.x - prm[32 + 4], pi.y - prm[32 + 5], 0.0)
+                nrm = ex / ti.max(ex.norm(), 1e-9)
+                rel = pi - xi
+                rt = rel - rel.dot(nrm) * nrm
+                pi += _friction(rt, L, prm[9], prm[10], 1.0)
+                lams[i, 3] = 0.0
+            p[i] = pi
+            flag[i] = touched
+
+
+@ti.kernel
+def update(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, flag: IA, n: ti.i32, dt: ti.f32, vcap: ti.f32,
+           damp: ti.f32, v_sleep: ti.f32, sleep_steps: ti.i32, prm: FA,
+           out: FA):
+    """Velocity update ``v = (x* - x) / dt`` and commit (Macklin et al. 2014, Alg. 1), with
+
+    * a speed clamp: contact corrections may not speed a particle up beyond
+      ``max(|v_predicted|, vcap)`` (deep overlaps otherwise turn into 5-15 m/s ejections), while
+      free flight is untouched;
+    * damping ``v *= damp`` for particles in contact;
+    * sleeping: a particle slower than ``v_sleep`` for ``sleep_steps`` substeps sleeps (immovable
+      until woken); nothing sleeps within the wake distance of a moving spatula.
+
+    ``out``: 0 max speed, 1 max distance from the last neighbour build, 2 count of non-finite or
+    escaped particles, 3 awake particles (all over this substep).
+    """
+    r = prm[0]
+    for i in range(n):
+        near_tool = 0
+        if prm[16 + 5] > 0.5:
+            pen, nrm = _tool_contact(x[i], r + prm[32 + 8], prm, 1)
+            if pen > 0.0:
+                near_tool = 1
+        if cnt[i] >= sleep_steps:
+            if near_tool == 1:
+                cnt[i] = 0
+        else:
+            pi = p[i]
+            vn = (pi - x[i]) / dt
+            sp = vn.norm()
+            cap = ti.max(v[i].norm(), vcap)
+            if sp > cap:
+                vn *= cap / sp
+            if flag[i] == 1:
+                vn *= damp
+            sp = vn.norm()
+            bad = 0
+            if not (sp < 1e30):  # NaN or inf
+                bad = 1
+            for a in ti.static(range(3)):
+                if not (pi[a] >= prm[48 + a] and pi[a] <= prm[51 + a]):
+                    bad = 1
+            if bad == 1:
+                ti.atomic_add(out[2], 1.0)
+            x[i] = pi
+            if near_tool == 1 or sp >= v_sleep:
+                cnt[i] = 0
+            else:
+                cnt[i] += 1
+            if cnt[i] >= sleep_steps:
+                vn = vec3(0.0, 0.0, 0.0)
+            v[i] = vn
+            ti.atomic_max(out[0], sp)
+            ti.atomic_max(out[1], (pi - xb[i]).norm())
+            ti.atomic_add(out[3], 1.0)
+
+
+@ti.kernel
+def wake(x: V3A, v: V3A, cnt: IA, nb: IA2, nnb: IA, n: ti.i32, d: ti.f32, v_wake: ti.f32, sleep_steps: ti.i32):
+    """Wake a sleeping particle when a touching neighbour moves faster than ``v_wake``."""
+    for i in range(n):
+        if cnt[i] >= sleep_steps:
+            for s in range(nnb[i]):
+                j = nb[i, s]
+                if cnt[j] < sleep_steps and v[j].norm() > v_wake and (x[i] - x[j]).norm() < 1.05 * d:
+                    cnt[i] = 0
+
+
+@ti.kernel
+def set_sleep(cnt: IA, n: ti.i32, value: ti.i32):
+    for i in range(n):
+        cnt[i] = value
+
+
+@ti.kernel
+def clear_out(out: FA):
+    for a in range(out.shape[0]):
+        out[a] = 0.0
+
+
+# ----------------------------------------------------------------------------------------------
+# neighbour search: counting sort by cell over the occupied box, then a fixed-size neighbour list
+
+
+@ti.kernel
+def bounds(p: V3A, n: ti.i32, out: FA):
+    """``out[0:3]`` minimum and ``out[3:6]`` maximum corner of the particles' bounding box."""
+    for a in ti.static(range(3)):
+        out[a] = 1e30
+        out[3 + a] = -1e30
+    for i in range(n):
+        for a in ti.static(range(3)):
+            ti.atomic_min(out[a], p[i][a])
+            ti.atomic_max(out[3 + a], p[i][a])
+
+
+@ti.func
+def _cell(q: vec3, org: vec3, inv_cell: ti.f32, dims: ti.math.ivec3) -> ti.math.ivec3:
+    c = ti.cast(ti.floor((q - org) * inv_cell), ti.i32)
+    return ti.math.clamp(c, 0, dims - 1)
+
+
+@ti.kernel
+def count_cells(p: V3A, cid: IA, count: IA, n: ti.i32, org: vec3, inv_cell: ti.f32, dims: ti.math.ivec3):
+    for c in range(dims[0] * dims[1] * dims[2]):
+        count[c] = 0
+    for i in range(n):
+        c = _cell(p[i], org, inv_cell, dims)
+        lin = (c[2] * dims[1] + c[1]) * dims[0] + c[0]  # z slowest: sorted order runs bottom to top
+        cid[i] = lin
+        ti.atomic_add(count[lin], 1)
+
+
+@ti.kernel
+def prefix_sum(count: IA, start: IA, cursor: IA, n_cells: ti.i32):
+    """Exclusive prefix sum of the cell counts (serial; the occupied box holds few cells)."""
+    total = 0
+    ti.loop_config(serialize=True)
+    for c in range(n_cells):
+        start[c] = total
+        cursor[c] = total
+        total += count[c]
+
+
+@ti.kernel
+def scatter(cid: IA, cursor: IA, perm: IA, n: ti.i32, x: V3A, p: V3A, v: V3A, cnt: IA, pid: IA,
+            x2: V3A, p2: V3A, v2: V3A, cnt2: IA, pid2: IA):
+    """Reorder all particle state by cell (counting sort), so neighbours sit close in memory and
+    the in-place solve sweeps bottom to top."""
+    for i in range(n):
+        perm[i] = ti.atomic_add(cursor[cid[i]], 1)
+    for i in range(n):
+        k = perm[i]
+        x2[k], p2[k], v2[k], cnt2[k], pid2[k] = x[i], p[i], v[i], cnt[i], pid[i]
+    for i in range(n):
+        x[i], p[i], v[i], cnt[i], pid[i] = x2[i], p2[i], v2[i], cnt2[i], pid2[i]
+
+
+@ti.kernel
+def neighbours(p: V3A, xb: V3A, start: IA, count: IA, nb: IA2, nnb: IA, lam: FA2, n: ti.i32, org: vec3,
+               inv_cell: ti.f32, dims: ti.math.ivec3, radius: ti.f32, out: FA) -> ti.i32:
+    """All particles within ``radius = d + skin`` of each particle (27 cells of side >= radius);
+    the list stays valid until some particle moves by ``skin / 2``. Returns the largest count."""
+    out[0] = 0.0
+    r2 = radius * radius
+    for i in range(n):
+        pi = p[i]
+        c = _cell(pi, org, inv_cell, dims)
+        k = 0
+        for a, b, e in ti.static(ti.ndrange((-1, 2), (-1, 2), (-1, 2))):
+            cc = c + ti.math.ivec3(a, b, e)
+            if cc[0] >= 0 and cc[1] >= 0 and cc[2] >= 0 and cc[0] < dims[0] and cc[1] < dims[1] and cc[2] < dims[2]:
+                lin = (cc[2] * dims[1] + cc[1]) * dims[0] + cc[0]
+                for q in range(start[lin], start[lin] + count[lin]):
+                    if q != i:
+                        dv = pi - p[q]
+                        if dv.dot(dv) < r2:
+                            if k < MAX_NEIGHBOURS:
+                                nb[i, k] = q
+                                lam[i, k] = 0.0
+                            k += 1
+        nnb[i] = ti.min(k, MAX_NEIGHBOURS)
+        xb[i] = pi
+        ti.atomic_max(out[0], ti.cast(k, ti.f32))
+    return ti.cast(out[0], ti.i32)
+
+
+# ----------------------------------------------------------------------------------------------
+# read-out
+
+
+@ti.kernel
+def surface_heights(x: V3A, n: ti.i32, r: ti.f32, h: FA2, ox: ti.f32, oy: ti.f32, res: ti.f32):
+    """Top-surface height map: per cell the highest particle top ``z + r`` (m), 0 where empty."""
+    for a, b in h:
+        h[a, b] = 0.0
+    for i in range(n):
+        a = ti.cast(ti.floor((x[i].x - ox) / res), ti.i32)
+        b = ti.cast(ti.floor((x[i].y - oy) / res), ti.i32)
+        if a >= 0 and b >= 0 and a < h.shape[0] and b < h.shape[1]:
+            ti.atomic_max(h[a, b], x[i].z + r)
+
+
+@ti.kernel
+def max_overlap(x: V3A, nb: IA2, nnb: IA, n: ti.i32, d: ti.f32, out: FA):
+    """``out[0]``: the largest particle-particle overlap ``d - |x_i - x_j|`` (m); ``out[1]`` the
+    largest penetration into the table."""
+    out[0] = 0.0
+    out[1] = 0.0
+    for i in range(n):
+        for s in range(nnb[i]):
+            ti.atomic_max(out[0], d - (x[i] - x[nb[i, s]]).norm())
+        ti.atomic_max(out[1], 0.5 * d - x[i].z)

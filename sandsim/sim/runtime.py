@@ -1,0 +1,62 @@
+"""Taichi start-up for the simulator: ``ti.init`` happens here, on first use, never at import time.
+
+The architecture comes from config (``backend.arch``): ``cpu`` (default), ``cuda``, ``vulkan`` or
+``auto`` (Taichi picks the best available GPU and falls back to the CPU). One process runs one
+Taichi runtime; asking for a second, different architecture in the same process is an error.
+"""
+
+from __future__ import annotations
+
+import logging
+
+__all__ = ["ARCHS", "ensure_taichi", "current_arch"]
+
+log = logging.getLogger("sandsim.sim")
+
+#: The architectures a config may name.
+ARCHS = ("cpu", "cuda", "vulkan", "auto")
+
+_state: dict = {"arch": None, "threads": None}
+
+
+def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool = False) -> str:
+    """Initialise Taichi once for this process; returns the architecture name in use.
+
+    Args:
+        arch: one of :data:`ARCHS`.
+        cpu_threads: worker threads on the CPU backend (``None``: Taichi's default, all cores).
+        debug: Taichi's debug mode (bounds checks; slow).
+    """
+    if arch not in ARCHS:
+        raise ValueError(f"backend.arch={arch!r} is not a Taichi architecture; valid: {', '.join(ARCHS)}")
+    if _state["arch"] is not None:
+        if arch not in ("auto", _state["arch"]):
+            raise ValueError(f"Taichi already runs on {_state['arch']!r} in this process; "
+                             f"backend.arch={arch!r} needs a new process")
+        return _state["arch"]
+    import taichi as ti
+
+    target = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "auto": ti.gpu}[arch]
+    kwargs = dict(arch=target, default_fp=ti.f32, default_ip=ti.i32, debug=debug,
+                  offline_cache=True, log_level=ti.WARN)
+    if cpu_threads:
+        kwargs["cpu_max_num_threads"] = int(cpu_threads)
+    try:
+        ti.init(**kwargs)
+    except Exception as exc:  # Taichi raises RuntimeError when an explicit GPU arch is missing
+        if arch == "auto":
+            ti.init(**{**kwargs, "arch": ti.cpu})
+        else:
+            raise ValueError(f"backend.arch={arch!r}: Taichi could not start on it ({exc})") from None
+    used = str(ti.lang.impl.current_cfg().arch).split(".")[-1]
+    used = "cpu" if used in ("x64", "arm64") else used
+    if arch in ("cuda", "vulkan") and used != arch:
+        raise ValueError(f"backend.arch={arch!r} is not available on this machine (Taichi fell back to {used})")
+    _state["arch"] = used
+    log.info("Taichi initialised on %s", used)
+    return used
+
+
+def current_arch() -> str | None:
+    """The architecture Taichi runs on in this process, or ``None`` before :func:`ensure_taichi`."""
+    return _state["arch"]

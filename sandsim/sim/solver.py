@@ -1,0 +1,369 @@
+"""The granular PBD solver: one ``@ti.data_oriented`` class that owns its Taichi arrays.
+
+One substep of ``dt`` (Macklin et al. 2014, Alg. 1, with the granular extensions of Sec. 7.1):
+
+1. predict ``v += dt g``, ``x* = x + dt v`` (sleeping particles stay);
+2. rebuild the neighbour list if some particle moved more than half the skin since the last
+   build (counting sort by cell over the occupied box, bottom layer first);
+3. pre-stabilisation: contacts solved on ``x``, the correction applied to ``x`` and ``x*``;
+4. ``iterations`` in-place contact iterations on ``x*`` with shock-propagation mass scaling, the
+   spatula, then walls and table;
+5. one friction pass (static/kinetic, eqs. 23-24) using each contact's summed penetration;
+6. ``v = (x* - x) / dt`` with a speed clamp on contact-induced speed-up and contact damping;
+   commit; sleeping and waking.
+
+Why in-place (Gauss-Seidel-like) iterations rather than Jacobi with averaging: in earlier
+prototypes on this machine, Jacobi with averaging could not hold a 40-layer column (7-13%
+overlap), while bottom-to-top in-place updates with shock propagation k = 3 held it and settled
+piles at 30-32 degrees (see the README's simulator section for the measurements of this solver).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sandsim.sim import kernels as K
+from sandsim.sim.materials import Material
+from sandsim.sim.runtime import ensure_taichi
+
+__all__ = ["SolverParams", "GranularSolver", "SimulationError"]
+
+#: Cells the neighbour grid may have; the grid spans the occupied box only.
+MAX_GRID_CELLS = 1 << 21
+
+
+def z_max_of(bounds_m) -> float:
+    return float(bounds_m[4])
+
+
+class SimulationError(RuntimeError):
+    """The simulation blew up (non-finite values, particles escaping the domain)."""
+
+
+@dataclass
+class SolverParams:
+    """Time stepping and solver settings (``conf/backend/sim.yaml``).
+
+    Attributes:
+        substep_hz: substeps per simulated second (dt = 1 / substep_hz).
+        iterations: contact iterations per substep.
+        prestab_iterations: pre-stabilisation iterations per substep.
+        skin_radii: neighbour-search margin, in particle radii.
+        speed_cap_mps: contact corrections may not speed a particle beyond ``max(v_pred, cap)``.
+        damping_per_s: velocity damping rate of particles in contact (1/s).
+        sleep_speed_mps: below this speed a particle counts towards sleeping.
+        sleep_substeps: substeps below ``sleep_speed_mps`` before it sleeps.
+        wake_speed_mps: a sleeping particle wakes when a touching neighbour is faster.
+        tool_wake_m: nothing sleeps within this distance of the active spatula.
+        gravity_mps2: gravitational acceleration (along -z).
+        max_correction_radii: the time-step check: ``max(speed cap, free-fall speed) * dt`` must
+            stay below this many radii (see :meth:`GranularSolver.check_time_step`).
+        sleeping: enable sleeping.
+    """
+
+    substep_hz: float = 480.0
+    iterations: int = 4
+    prestab_iterations: int = 1
+    skin_radii: float = 0.5
+    speed_cap_mps: float = 1.0
+    damping_per_s: float = 3.0
+    sleep_speed_mps: float = 3e-3
+    sleep_substeps: int = 24
+    wake_speed_mps: float = 0.05
+    tool_wake_m: float = 0.02
+    gravity_mps2: float = 9.81
+    max_correction_radii: float = 1.0
+    sleeping: bool = True
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.substep_hz
+
+    def validate(self) -> None:
+        if not self.substep_hz > 0:
+            raise ValueError(f"backend.substep_hz={self.substep_hz!r} must be positive (substeps per second)")
+        if int(self.iterations) < 1:
+            raise ValueError(f"backend.iterations={self.iterations!r} must be at least 1")
+        if int(self.prestab_iterations) < 0:
+            raise ValueError("backend.prestab_iterations must be non-negative")
+        if not self.skin_radii > 0:
+            raise ValueError("backend.skin_radii must be positive")
+        for key in ("speed_cap_mps", "sleep_speed_mps", "wake_speed_mps", "gravity_mps2"):
+            if not getattr(self, key) > 0:
+                raise ValueError(f"backend.{key} must be positive")
+        if self.damping_per_s < 0:
+            raise ValueError("backend.damping_per_s must be non-negative")
+
+
+class GranularSolver:
+    """Particles, neighbour grid and the PBD substep.
+
+    Construct, then :meth:`build` (allocates the Taichi arrays; ``ti.init`` on first use).
+
+    Args:
+        material: the :class:`Material` (radius, friction, shock propagation).
+        params: :class:`SolverParams`.
+        bounds_m: ``(x0, x1, y0, y1, z_max)`` of the domain: the walls when ``walls`` is true and
+            the box outside which a particle counts as escaped (a blow-up).
+        walls: vertical walls along the domain's sides keep material inside.
+        arch: Taichi architecture (``cpu``, ``cuda``, ``vulkan``, ``auto``).
+    """
+
+    def __init__(self, material: Material, params: SolverParams | None = None,
+                 bounds_m=(0.0, 0.5, 0.0, 0.5, 1.0), walls: bool = True, arch: str = "cpu"):
+        self.material = material
+        self.params = params or SolverParams()
+        self.params.validate()
+        self.bounds_m = tuple(float(b) for b in bounds_m)
+        self.walls = bool(walls)
+        self.arch = arch
+        self.n = 0
+        self.time_s = 0.0
+        self.substeps = 0
+        self.rebuilds = 0
+        self.max_neighbours = 0
+        self._built = False
+        self._force_rebuild = True
+        self._last_out = np.zeros(8, dtype=np.float32)
+        self._prm = np.zeros(64, dtype=np.float32)
+        self._S = self._prm[16:32]
+        self._T = self._prm[32:48]
+        self._prm_dirty = True
+        self._tool_pose = None
+        self.check_time_step()
+
+    # ------------------------------------------------------------------------------------------
+    def check_time_step(self) -> None:
+        """Reject a substep too long for the particle size: within one substep no particle may
+        move more than ``max_correction_radii`` radii at the speed cap (contacts are found with a
+        skin of ``skin_radii`` radii and a grain must not tunnel through a neighbour)."""
+        r = self.material.radius_m
+        dt = self.params.dt_s
+        step = self.params.speed_cap_mps * dt
+        limit = self.params.max_correction_radii * r
+        if step > limit:
+            hz = self.params.speed_cap_mps / limit
+            raise ValueError(
+                f"backend.substep_hz={self.params.substep_hz:g}: the time step {dt * 1e3:.2f} ms is too large for "
+                f"{r * 1e3:.2f} mm particles (a particle at the {self.params.speed_cap_mps:g} m/s speed cap moves "
+                f"{step * 1e3:.2f} mm > {limit * 1e3:.2f} mm per substep); use substep_hz >= {math.ceil(hz)}")
+
+    def build(self, capacity: int) -> "GranularSolver":
+        """Allocate arrays for up to ``capacity`` particles."""
+        import taichi as ti
+
+        ensure_taichi(self.arch)
+        c = int(capacity)
+        if c < 1:
+            raise ValueError("GranularSolver.build: capacity must be at least one particle")
+        self.capacity = c
+        v3 = ti.math.vec3
+        self.x, self.p, self.v, self.xb = (ti.ndarray(v3, c) for _ in range(4))
+        self.x2, self.p2, self.v2 = (ti.ndarray(v3, c) for _ in range(3))
+        self.cnt, self.pid, self.flag, self.cid, self.perm, self.nnb, self.cnt2, self.pid2 = (
+            ti.ndarray(ti.i32, c) for _ in range(8))
+        self.nb = ti.ndarray(ti.i32, (c, K.MAX_NEIGHBOURS))
+        self.lam = ti.ndarray(ti.f32, (c, K.MAX_NEIGHBOURS))
+        self.lams = ti.ndarray(ti.f32, (c, K.N_SHAPES))
+        self.out = ti.ndarray(ti.f32, 8)
+        self.prm = ti.ndarray(ti.f32, 64)
+        self.cell_count, self.cell_start, self.cell_cursor = (ti.ndarray(ti.i32, MAX_GRID_CELLS) for _ in range(3))
+        self.nnb.fill(0)
+        self.lam.fill(0.0)
+        self.lams.fill(0.0)
+        self._built = True
+        self._update_shape_vectors()
+        return self
+
+    # ------------------------------------------------------------------------------------------
+    @property
+    def material_vector(self) -> np.ndarray:
+        m = self.material
+        return np.array([m.radius_m, 2 * m.radius_m, m.shock_k, m.mu_static, m.mu_kinetic, m.ground_mu_static,
+                         m.ground_mu_kinetic, m.tool_mu_static, m.tool_mu_kinetic, m.wall_mu_static,
+                         m.wall_mu_kinetic, 0, 0, 0, 0, 0], dtype=np.float32)
+
+    def _update_shape_vectors(self) -> None:
+        x0, x1, y0, y1, _ = self.bounds_m
+        self._S[0:5] = (x0, x1, y0, y1, 1.0 if self.walls else 0.0)
+        self._T[8] = self.params.tool_wake_m
+        self._prm[0:16] = self.material_vector
+        margin = 0.01 + 2 * self.material.radius_m
+        self._prm[48:54] = (x0 - margin, y0 - margin, -margin, x1 + margin, y1 + margin, z_max_of(self.bounds_m) + margin)
+        self._prm_dirty = True
+
+    def set_tool(self, pose=None, prev_pose=None, half_thickness_m=0.0025, half_width_m=0.035, height_m=0.1):
+        """Place the kinematic spatula: ``pose = (x, y, z_bottom, yaw_rad)`` of its bottom-edge
+        centre now and ``prev_pose`` at the start of the substep (``None``: removed)."""
+        self._prm_dirty = True
+        if pose is None:
+            self._S[5] = 0.0
+            return
+        x, y, z, yaw = pose
+        px, py, pz, pyaw = prev_pose if prev_pose is not None else pose
+        self._S[5] = 1.0
+        self._S[6:11] = (x, y, z, math.cos(yaw), math.sin(yaw))
+        self._S[11:16] = (px, py, pz, math.cos(pyaw), math.sin(pyaw))
+        self._T[0:3] = (half_thickness_m, half_width_m, height_m)
+
+    def set_cylinder(self, centre_m=None, radius_m=0.0, bottom_z_m=0.0):
+        """A vertical tube (for lifted-cylinder piles) holding particles above ``bottom_z_m``."""
+        self._prm_dirty = True
+        if self._built and self.n:
+            self.wake_all()  # a moved or removed container changes every grain's support
+        if centre_m is None:
+            self._T[3] = 0.0
+            return
+        self._T[3:8] = (1.0, centre_m[0], centre_m[1], radius_m, bottom_z_m)
+
+    # ------------------------------------------------------------------------------------------
+    def set_particles(self, positions_m: np.ndarray, velocities_mps: np.ndarray | None = None) -> None:
+        """Replace all particles (``(N, 3)`` metres; velocities default to zero); all awake."""
+        pos = np.ascontiguousarray(positions_m, dtype=np.float32)
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise ValueError(f"positions_m must be (N, 3) metres, got shape {pos.shape}")
+        n = len(pos)
+        if n > self.capacity:
+            raise ValueError(f"{n} particles exceed the solver's capacity of {self.capacity}")
+        if not np.all(np.isfinite(pos)):
+            raise ValueError("positions_m contains non-finite values")
+        vel = np.zeros_like(pos) if velocities_mps is None else np.ascontiguousarray(velocities_mps, np.float32)
+        full = np.zeros((self.capacity, 3), np.float32)
+        full[:n] = pos
+        self.x.from_numpy(full)
+        self.p.from_numpy(full)
+        full[:n] = vel
+        self.v.from_numpy(full)
+        ids = np.zeros(self.capacity, np.int32)
+        ids[:n] = np.arange(n, dtype=np.int32)
+        self.pid.from_numpy(ids)
+        self.cnt.fill(0)
+        self.flag.fill(0)
+        self.lam.fill(0.0)
+        self.lams.fill(0.0)
+        self.n = n
+        self._force_rebuild = True
+        self.rebuild()
+
+    def _read(self, arr, spawn_order: bool) -> np.ndarray:
+        a = arr.to_numpy()[: self.n]
+        if not spawn_order:
+            return a
+        out = np.empty_like(a)
+        out[self.pid.to_numpy()[: self.n]] = a
+        return out
+
+    def positions(self, spawn_order: bool = False) -> np.ndarray:
+        """Committed positions ``(N, 3)``, metres (solver order, or the order they were set in)."""
+        return self._read(self.x, spawn_order)
+
+    def velocities(self, spawn_order: bool = False) -> np.ndarray:
+        """Velocities ``(N, 3)``, m/s (solver order, or the order the particles were set in)."""
+        return self._read(self.v, spawn_order)
+
+    def asleep(self) -> np.ndarray:
+        return self.cnt.to_numpy()[: self.n] >= self.params.sleep_substeps
+
+    def wake_all(self) -> None:
+        K.set_sleep(self.cnt, self.n, 0)
+
+    # ------------------------------------------------------------------------------------------
+    def rebuild(self) -> None:
+        """Sort particles by cell and rebuild the neighbour list (grid over the occupied box)."""
+        if self.n == 0:
+            return
+        r = self.material.radius_m
+        radius = 2 * r + self.params.skin_radii * r
+        K.bounds(self.p, self.n, self.out)
+        b = self.out.to_numpy()
+        lo, hi = b[0:3].astype(np.float64), b[3:6].astype(np.float64)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise SimulationError("non-finite particle positions (the simulation blew up)")
+        ext = hi - lo
+        cell = radius
+        dims = np.floor(ext / cell).astype(np.int64) + 1
+        if np.prod(dims) > MAX_GRID_CELLS:
+            cell = max(radius, float((np.prod(ext + radius) / MAX_GRID_CELLS) ** (1 / 3)) * 1.01)
+            dims = np.floor(ext / cell).astype(np.int64) + 1
+        import taichi as ti
+
+        dims_v = ti.math.ivec3(*[int(d) for d in dims])
+        org = ti.math.vec3(*[float(v) for v in lo])
+        inv = 1.0 / cell
+        K.count_cells(self.p, self.cid, self.cell_count, self.n, org, inv, dims_v)
+        K.prefix_sum(self.cell_count, self.cell_start, self.cell_cursor, int(np.prod(dims)))
+        K.scatter(self.cid, self.cell_cursor, self.perm, self.n, self.x, self.p, self.v, self.cnt, self.pid,
+                  self.x2, self.p2, self.v2, self.cnt2, self.pid2)
+        # positions moved in memory: recount the cells in the new order (counts are unchanged)
+        K.count_cells(self.p, self.cid, self.cell_count, self.n, org, inv, dims_v)
+        K.prefix_sum(self.cell_count, self.cell_start, self.cell_cursor, int(np.prod(dims)))
+        k = K.neighbours(self.p, self.xb, self.cell_start, self.cell_count, self.nb, self.nnb, self.lam, self.n,
+                         org, inv, dims_v, radius, self.out)
+        self.max_neighbours = int(k)
+        if k > K.MAX_NEIGHBOURS:
+            raise SimulationError(f"a particle has {k} neighbours within {radius * 1e3:.2f} mm (more than "
+                                  f"{K.MAX_NEIGHBOURS}): the packing is crushed (the simulation blew up)")
+        self.rebuilds += 1
+        self._force_rebuild = False
+
+    def substep(self) -> dict:
+        """Advance one substep; returns ``{'max_speed_mps', 'awake'}`` of this substep."""
+        if self.n == 0:
+            self.time_s += self.params.dt_s
+            return {"max_speed_mps": 0.0, "awake": 0}
+        pr = self.params
+        dt = pr.dt_s
+        sleep_steps = int(pr.sleep_substeps) if pr.sleeping else 1 << 30
+        if self._prm_dirty:
+            self.prm.from_numpy(self._prm)
+            self._prm_dirty = False
+        P = self.prm
+        K.predict(self.x, self.p, self.v, self.cnt, self.n, dt, pr.gravity_mps2, sleep_steps)
+        # the list covers all contacts while no particle has moved half the skin since the build
+        moved = self._last_out[1] + 2.0 * self._last_out[0] * dt
+        if self._force_rebuild or moved > 0.5 * pr.skin_radii * self.material.radius_m:
+            self.rebuild()
+        for _ in range(int(pr.prestab_iterations)):
+            K.prestabilise(self.x, self.p, self.cnt, self.nb, self.nnb, self.lams, self.n, P, sleep_steps)
+        for _ in range(int(pr.iterations)):
+            K.solve_contacts(self.p, self.cnt, self.nb, self.nnb, self.lam, self.lams, self.n, P, sleep_steps)
+        K.friction(self.x, self.p, self.cnt, self.nb, self.nnb, self.lam, self.lams, self.flag, self.n, P, sleep_steps)
+        x0, x1, y0, y1, zmax = self.bounds_m
+        r = self.material.radius_m
+        K.clear_out(self.out)
+        K.update(self.x, self.p, self.v, self.xb, self.cnt, self.flag, self.n, dt, pr.speed_cap_mps,
+                 math.exp(-pr.damping_per_s * dt), pr.sleep_speed_mps, sleep_steps, P, self.out)
+        if pr.sleeping:
+            K.wake(self.x, self.v, self.cnt, self.nb, self.nnb, self.n, 2 * r, pr.wake_speed_mps, sleep_steps)
+        out = self.out.to_numpy()
+        self._last_out = out
+        self.time_s += dt
+        self.substeps += 1
+        if out[2] > 0:
+            raise SimulationError(
+                f"{int(out[2])} particle(s) became non-finite or left the domain "
+                f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}], z in [0, {zmax:g}] m at t = {self.time_s:.3f} s "
+                f"(the simulation blew up)")
+        return {"max_speed_mps": float(out[0]), "awake": int(out[3])}
+
+    # ------------------------------------------------------------------------------------------
+    def max_overlap_m(self) -> tuple[float, float]:
+        """Largest particle-particle overlap and table penetration (m), on a fresh neighbour list."""
+        if self.n == 0:
+            return 0.0, 0.0
+        self.rebuild()
+        K.max_overlap(self.x, self.nb, self.nnb, self.n, 2 * self.material.radius_m, self.out)
+        o = self.out.to_numpy()
+        return float(max(o[0], 0.0)), float(max(o[1], 0.0))
+
+    def surface_heights(self, grid) -> np.ndarray:
+        """Per-cell top-surface height (m) of the particles on ``grid`` (a planners Grid)."""
+        import taichi as ti
+
+        h = ti.ndarray(ti.f32, grid.shape)
+        K.surface_heights(self.x, self.n, self.material.radius_m, h, grid.origin_m[0], grid.origin_m[1],
+                          grid.resolution_m)
+        return h.to_numpy().astype(float)

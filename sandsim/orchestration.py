@@ -61,8 +61,13 @@ def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
         if isinstance(va, dict) and isinstance(vb, dict):
             out += config_differences(va, vb, key + ".")
         elif va != vb:
-            out.append(f"{key}: {va!r} vs {vb!r}")
+            out.append(f"{key}: {_short(va)} vs {_short(vb)}")
     return out
+
+
+def _short(v, limit: int = 80) -> str:
+    text = repr(v)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def finished_summary(out_dir, cfg: DictConfig) -> dict | None:
@@ -84,7 +89,8 @@ def finished_summary(out_dir, cfg: DictConfig) -> dict | None:
     if diff:
         raise ResumeError(
             f"{out_dir} holds a finished run of a different configuration ({'; '.join(diff[:5])}); "
-            "it is kept as it is: use a new hydra.sweep.dir for a different grid")
+            "it is kept as it is: use a new hydra.sweep.dir for a different grid, or resume=false to "
+            "replace it")
     return summary
 
 

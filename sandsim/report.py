@@ -85,11 +85,16 @@ def _is_job_dir(d: Path) -> bool:
     return any((d / f).exists() for f in ("summary.json", "failed.json", ".hydra", "metrics.csv"))
 
 
+def _natural(p: Path):
+    """Job folders in job-number order (2_... before 10_...)."""
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)]
+
+
 def _job_dirs(root: Path) -> list[Path]:
     if _is_job_dir(root) and not (root / "multirun.yaml").exists():
         return [root]
     found = []
-    for d in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in SKIP_DIRS):
+    for d in sorted((p for p in root.iterdir() if p.is_dir() and p.name not in SKIP_DIRS), key=_natural):
         if _is_job_dir(d):
             found.append(d)
         else:

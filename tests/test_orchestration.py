@@ -229,3 +229,14 @@ def test_kill_and_resume_multirun(tmp_path):
         if run_dir.name in done_before:  # finished results are kept byte for byte
             assert (run_dir / "summary.json").read_bytes() == done_before[run_dir.name]
     assert {json.loads((d / "summary.json").read_text())["seed"] for d in runs} == {0, 1, 2}
+
+
+def test_failing_jobs_do_not_stop_the_multirun_and_set_the_exit_status(tmp_path):
+    sweep = tmp_path / "grid"
+    r = _cli("-m", "+experiment=smoke", "planner=max_ot", "sweeps=-1", f"hydra.sweep.dir={sweep}", *BASE)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "0 finished, 2 failed, 0 unfinished" in r.stdout
+    records = [json.loads(p.read_text()) for p in sorted(sweep.glob("*/failed.json"))]
+    assert [rec["seed"] for rec in records] == [0, 1]       # both jobs ran
+    assert all(rec["status"] == "config_error" and "sweeps=-1" in rec["error"] for rec in records)
+    assert not list(sweep.glob("*/summary.json"))

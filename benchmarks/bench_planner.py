@@ -16,7 +16,8 @@ Usage::
 
     .venv/bin/python benchmarks/bench_planner.py [--repeats 15] [--set back_offsets_m=0,0.04]
 
-The machine is shared: the script prints ``uptime`` before and after so the load is on record.
+The machine is shared: the callables are timed in turn (interleaved) so load hits them alike, both
+wall-clock and CPU (thread) time are reported, and ``uptime`` is printed before and after.
 """
 
 from __future__ import annotations
@@ -60,14 +61,20 @@ def maps(n_cells: int, seed: int = 0):
     return out
 
 
-def median_ms(fn, repeats: int) -> float:
-    fn()  # warm-up (imports, caches)
-    times = []
+def interleaved_ms(fns: dict, repeats: int) -> dict:
+    """Median wall and CPU (thread) milliseconds of each callable, run in turn ``repeats`` times so
+    that the load of a shared machine hits them alike."""
+    for fn in fns.values():
+        fn()  # warm-up (imports, caches)
+    wall = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1000.0 * float(np.median(times))
+        for k, fn in fns.items():
+            c0, t0 = time.thread_time(), time.perf_counter()
+            fn()
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.thread_time() - c0)
+    return {k: (1000.0 * float(np.median(wall[k])), 1000.0 * float(np.median(cpu[k]))) for k in fns}
 
 
 def bare_emd(cur, tgt):
@@ -116,20 +123,21 @@ def main(argv=None) -> int:
     if args.set:
         configs[f"OURS step ({' '.join(args.set)})"] = parse_set(args.set)
     print(f"# machine: {platform.machine()}, {os.cpu_count()} cores; before: {uptime()}")
-    print("| grid | maps | N_S x N_T | what | median ms | / ot.emd |\n|---|---|---|---|---|---|")
+    print("| grid | maps | N_S x N_T | what | median wall ms | median CPU ms | CPU / ot.emd CPU |\n"
+          "|---|---|---|---|---|---|---|")
     for n in args.sizes:
         for name, (cur, tgt) in maps(n).items():
             emd_only, emd_cost, dims = bare_emd(cur, tgt)
             reps = args.repeats if n <= 25 else max(3, args.repeats // 3)
-            t_emd = median_ms(emd_only, reps)
-            rows = [("ot.emd", t_emd), ("ot.emd + cost matrix", median_ms(emd_cost, reps))]
+            fns = {"ot.emd": emd_only, "ot.emd + cost matrix": emd_cost}
             for label, kw in configs.items():
                 planner = OursPlanner(**kw)
-                rng = np.random.default_rng(0)
-                rows.append((label, median_ms(lambda: planner(cur, tgt, rng), reps)))
-            for what, ms in rows:
-                print(f"| {n}x{n} | {name} | {dims[0]} x {dims[1]} | {what} | {ms:.1f} | {ms / t_emd:.2f} |",
-                      flush=True)
+                fns[label] = (lambda pl: (lambda: pl(cur, tgt, np.random.default_rng(0))))(planner)
+            res = interleaved_ms(fns, reps)
+            ref = res["ot.emd"][1]
+            for what, (wall, cpu) in res.items():
+                print(f"| {n}x{n} | {name} | {dims[0]} x {dims[1]} | {what} | {wall:.1f} | {cpu:.1f} | "
+                      f"{cpu / ref:.2f} |", flush=True)
     print(f"# after: {uptime()}")
     return 0
 

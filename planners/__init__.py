@@ -6,7 +6,7 @@ Usable as a library without the simulator::
     sweep = OursPlanner()(current, target, np.random.default_rng(0))
 """
 
-from planners.base import Planner, PlannerError, TargetReached
+from planners.base import NoReachableSweep, Planner, PlannerError, TargetReached
 from planners.baselines import DiffMapPlanner, MaxOTPlanner
 from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, Grid, HeightMap, Sweep
 from planners.metrics import DEFAULT_IOU_THRESHOLD_M, emd_mm, iou
@@ -18,6 +18,6 @@ __all__ = [
     "Grid", "HeightMap", "Sweep", "EmptyHeightMapError", "DEFAULT_SPATULA_WIDTH_M",
     "TransportPlan", "transport_plan", "emd_m", "SOLVERS",
     "emd_mm", "iou", "DEFAULT_IOU_THRESHOLD_M",
-    "Planner", "PlannerError", "TargetReached", "OursPlanner", "MaxOTPlanner", "DiffMapPlanner",
+    "Planner", "PlannerError", "TargetReached", "NoReachableSweep", "OursPlanner", "MaxOTPlanner", "DiffMapPlanner",
     "score_sweeps", "push", "predicted_ends_m",
 ]

@@ -5,6 +5,8 @@ A planner is called as ``planner(current, target, rng) -> Sweep`` with the curre
 current map already equals the target (rather than inventing a sweep) and
 :class:`~planners.heightmap.EmptyHeightMapError` when the current map holds no material. After a call,
 ``planner.last_info`` holds diagnostics for logging (candidates, scores, the transport plan).
+Sweeps are clamped into the reachable workspace; when nothing of positive length is left the
+planner raises :class:`NoReachableSweep`.
 """
 
 from __future__ import annotations
@@ -13,7 +15,12 @@ import numpy as np
 
 from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, HeightMap, Sweep
 
-__all__ = ["Planner", "TargetReached", "PlannerError"]
+__all__ = ["Planner", "TargetReached", "PlannerError", "NoReachableSweep", "LENGTH_TOL_M"]
+
+#: Slack for comparing a sweep or edge length with ``delta_min`` (metres): cell centres computed as
+#: ``x0 + (i + 1/2) * res`` can lie a few 1e-17 m closer than ``res``, which must not make a
+#: one-cell edge "shorter than one cell".
+LENGTH_TOL_M = 1e-9
 
 
 class PlannerError(RuntimeError):
@@ -22,6 +29,11 @@ class PlannerError(RuntimeError):
 
 class TargetReached(PlannerError):
     """The current height map already matches the target: there is no sweep worth making."""
+
+
+class NoReachableSweep(PlannerError):
+    """Every sweep the planner would make lies outside the reachable workspace (``workspace_m``
+    smaller than the height map): material is left where no sweep can reach it."""
 
 
 class Planner:
@@ -74,11 +86,17 @@ class Planner:
     def workspace_for(self, current: HeightMap) -> tuple[float, float, float, float]:
         return self.workspace_m if self.workspace_m is not None else current.grid.extent_m
 
-    def _clip(self, sweep: Sweep, current: HeightMap) -> Sweep:
+    def clip_points(self, points_m: np.ndarray, current: HeightMap) -> np.ndarray:
+        """Points ``(..., 2)`` clamped into the reachable workspace (coordinate-wise), metres."""
         x0, x1, y0, y1 = self.workspace_for(current)
-        lo, hi = np.array([x0, y0]), np.array([x1, y1])
-        start = np.clip(sweep.start_m, lo, hi)
-        end = np.clip(sweep.end_m, lo, hi)
+        return np.clip(points_m, np.array([x0, y0]), np.array([x1, y1]))
+
+    def _clip(self, sweep: Sweep, current: HeightMap) -> Sweep:
+        start = self.clip_points(sweep.start_m, current)
+        end = self.clip_points(sweep.end_m, current)
         if np.array_equal(start, sweep.start_m) and np.array_equal(end, sweep.end_m):
             return sweep
+        if np.linalg.norm(end - start) <= LENGTH_TOL_M:
+            raise NoReachableSweep(f"{self.name}: the planned sweep shrinks to a point inside the reachable "
+                                   f"workspace {self.workspace_for(current)}")
         return Sweep(start, end, sweep.width_m, sweep.meta)

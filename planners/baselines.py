@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.base import Planner, TargetReached
+from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner, TargetReached
 from planners.heightmap import HeightMap, Sweep
 from planners.ot import check_solver, transport_plan
 
@@ -32,7 +32,16 @@ class MaxOTPlanner(Planner):
         nontrivial = np.flatnonzero(plan.src != plan.tgt)
         if nontrivial.size == 0:
             raise TargetReached("the transport map moves no mass between distinct cells")
-        k = nontrivial[np.argmax(plan.mass[nontrivial])]
+        # Strongest edge first (stable order for ties); with a workspace smaller than the map, the
+        # strongest edge whose clamped sweep still has a length.
+        order = nontrivial[np.argsort(-plan.mass[nontrivial], kind="stable")]
+        if self.workspace_m is not None:
+            starts, ends = self.clip_points(plan.src_xy_m[order], current), self.clip_points(plan.tgt_xy_m[order], current)
+            ok = np.flatnonzero(np.linalg.norm(ends - starts, axis=1) > LENGTH_TOL_M)
+            if ok.size == 0:
+                raise NoReachableSweep(f"max_ot: no transport edge lies in the workspace {self.workspace_m}")
+            order = order[ok]
+        k = order[0]
         self.last_info = {"plan": plan, "edge": int(k)}
         return Sweep(plan.src_xy_m[k], plan.tgt_xy_m[k], self.width_m, meta={"mass": float(plan.mass[k])})
 
@@ -44,6 +53,10 @@ class DiffMapPlanner(Planner):
 
     def __init__(self, delta_min_m: float | None = None, max_tries: int = 100, **kw):
         super().__init__(**kw)
+        if delta_min_m is not None and not delta_min_m >= 0:
+            raise ValueError(f"planner.delta_min_m must be non-negative metres or null, got {delta_min_m!r}")
+        if int(max_tries) < 1:
+            raise ValueError(f"planner.max_tries must be at least 1, got {max_tries!r}")
         self.delta_min_m = delta_min_m
         self.max_tries = int(max_tries)
 
@@ -56,10 +69,18 @@ class DiffMapPlanner(Planner):
         xy = current.centres_m()
         delta_min = current.resolution_m if self.delta_min_m is None else float(self.delta_min_m)
         pe, pl = excess / excess.sum(), lack / lack.sum()
+        unreachable = 0
         for _ in range(self.max_tries):
             i = rng.choice(xy.shape[0], p=pe)
             j = rng.choice(xy.shape[0], p=pl)
-            if np.linalg.norm(xy[j] - xy[i]) >= max(delta_min, 1e-12):
+            if np.linalg.norm(xy[j] - xy[i]) >= max(delta_min - LENGTH_TOL_M, 1e-12):
+                if self.workspace_m is not None and np.linalg.norm(
+                        self.clip_points(xy[j], current) - self.clip_points(xy[i], current)) <= LENGTH_TOL_M:
+                    unreachable += 1
+                    continue
                 self.last_info = {"excess": excess, "lack": lack}
                 return Sweep(xy[i], xy[j], self.width_m)
+        if unreachable:
+            raise NoReachableSweep(f"diff_map: {unreachable} of {self.max_tries} sampled sweeps lay outside the "
+                                   f"workspace {self.workspace_m} and the rest were too short")
         raise TargetReached(f"no excess and lack cells at least {delta_min} m apart were found")

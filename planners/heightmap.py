@@ -215,6 +215,16 @@ class Sweep:
         object.__setattr__(self, "end_m", e)
         object.__setattr__(self, "width_m", float(self.width_m))
 
+    def __eq__(self, other) -> bool:
+        """Same start, end and width (``meta`` is ignored)."""
+        if not isinstance(other, Sweep):
+            return NotImplemented
+        return (bool(np.array_equal(self.start_m, other.start_m)) and bool(np.array_equal(self.end_m, other.end_m))
+                and self.width_m == other.width_m)
+
+    def __hash__(self) -> int:
+        return hash((tuple(self.start_m), tuple(self.end_m), self.width_m))
+
     @property
     def vector_m(self) -> np.ndarray:
         """``t = X_end - X_start``, metres."""

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.base import Planner, TargetReached
+from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner, TargetReached
 from planners.heightmap import HeightMap, Sweep
 from planners.ot import check_solver, transport_plan
 
@@ -114,7 +114,7 @@ class OursPlanner(Planner):
         ``workspace_m`` = ``(x_min, x_max, y_min, y_max)`` bounds the backed-off starts (needed only
         when ``back_offsets_m`` holds a positive distance)."""
         lengths = plan.edge_lengths_m
-        nontrivial = np.flatnonzero(lengths >= max(delta_min, 1e-12))
+        nontrivial = np.flatnonzero(lengths >= max(delta_min - LENGTH_TOL_M, 1e-12))
         if nontrivial.size == 0:
             raise TargetReached(
                 f"every remaining transport edge is shorter than delta_min = {delta_min} m: no sweep helps")
@@ -124,7 +124,7 @@ class OursPlanner(Planner):
         for k in picked:
             x0, x1, length = plan.src_xy_m[k], plan.tgt_xy_m[k], lengths[k]
             d = np.arange(self.delta_refine_m, length, self.delta_refine_m)
-            d = np.append(d[d >= delta_min], length)
+            d = np.append(d[(d >= delta_min - LENGTH_TOL_M) & (d < length - LENGTH_TOL_M)], length)
             u = (x1 - x0) / length
             for back in self._backs(x0, u, workspace_m):
                 starts.append(np.broadcast_to(x0 - back * u, (d.size, 2)))
@@ -153,6 +153,12 @@ class OursPlanner(Planner):
         plan = transport_plan(current, target, solver=self.solver, mode=self.ot_mode)
         delta_min = current.resolution_m if self.delta_min_m is None else self.delta_min_m
         starts, ends = self.candidates(plan, delta_min, rng, self.workspace_for(current))
+        if self.workspace_m is not None:  # score exactly the sweeps that can be executed
+            starts, ends = self.clip_points(starts, current), self.clip_points(ends, current)
+            keep = np.linalg.norm(ends - starts, axis=1) > LENGTH_TOL_M
+            if not keep.any():
+                raise NoReachableSweep(f"ours: no candidate sweep lies in the workspace {self.workspace_m}")
+            starts, ends = starts[keep], ends[keep]
         scores = score_sweeps(starts, ends, self.width_m, plan.src_xy_m, plan.tgt_xy_m, plan.mass,
                               self.alpha_plus, self.alpha_minus)
         best = int(np.argmax(scores))

@@ -1,0 +1,125 @@
+"""Exact OT between height maps: marginals, solver agreement, closed-form W1, excess mode, bad input."""
+
+import numpy as np
+import pytest
+
+from planners.heightmap import EmptyHeightMapError, Grid, HeightMap
+from planners.ot import SOLVERS, emd_m, transport_plan
+
+
+def random_map(grid: Grid, rng: np.random.Generator, empty_fraction: float = 0.3) -> HeightMap:
+    h = rng.random(grid.shape) * (rng.random(grid.shape) >= empty_fraction)
+    h.flat[rng.integers(h.size)] += 0.5  # never empty
+    return HeightMap(h * 0.01, grid)
+
+
+def blob(grid: Grid, centre_cells, radius_cells: float = 2.5) -> HeightMap:
+    i, j = np.meshgrid(np.arange(grid.shape[0]), np.arange(grid.shape[1]), indexing="ij")
+    d2 = (i - centre_cells[0]) ** 2 + (j - centre_cells[1]) ** 2
+    return HeightMap(np.maximum(radius_cells**2 - d2, 0.0) * 1e-3, grid)
+
+
+def marginals(plan, n_cells):
+    src = np.bincount(plan.src, weights=plan.mass, minlength=n_cells)
+    tgt = np.bincount(plan.tgt, weights=plan.mass, minlength=n_cells)
+    return src, tgt
+
+
+@pytest.mark.parametrize("mode", ["full", "excess"])
+def test_marginals_hold(mode):
+    rng = np.random.default_rng(1)
+    grid = Grid((9, 7), 0.02, (0.1, -0.05))
+    a, b = random_map(grid, rng), random_map(grid, rng)
+    plan = transport_plan(a, b, mode=mode)
+    src, tgt = marginals(plan, grid.n_cells)
+    ha, hb = a.normalised(), b.normalised()
+    if mode == "full":
+        np.testing.assert_allclose(src, ha, atol=1e-12)
+        np.testing.assert_allclose(tgt, hb, atol=1e-12)
+        assert plan.mass.sum() == pytest.approx(1.0, abs=1e-12)
+    else:
+        np.testing.assert_allclose(src, np.maximum(ha - hb, 0), atol=1e-12)
+        np.testing.assert_allclose(tgt, np.maximum(hb - ha, 0), atol=1e-12)
+    assert np.all(plan.mass > 0)
+    # A network-simplex vertex has at most N_S + N_T - 1 non-zeros.
+    assert plan.mass.size <= np.count_nonzero(src) + np.count_nonzero(tgt) - 1
+    # Edge geometry and the reported cost agree with the cell centres.
+    xy = grid.centres_m()
+    np.testing.assert_allclose(plan.src_xy_m, xy[plan.src])
+    np.testing.assert_allclose(plan.tgt_xy_m, xy[plan.tgt])
+    assert plan.cost_m == pytest.approx(float(np.sum(plan.mass * plan.edge_lengths_m)), rel=1e-12)
+
+
+def test_costs_agree_across_solvers():
+    rng = np.random.default_rng(7)
+    grid = Grid((5, 6), 0.02)
+    a, b = random_map(grid, rng, 0.4), random_map(grid, rng, 0.4)
+    costs = {s: transport_plan(a, b, solver=s).cost_m for s in SOLVERS}
+    assert costs["pot"] > 0.01
+    assert costs["highs"] == pytest.approx(costs["pot"], rel=1e-8)
+    assert costs["clarabel"] == pytest.approx(costs["pot"], rel=1e-6)
+    # Every solver's plan is feasible (Clarabel's after thresholding, to its tolerance).
+    for s in ("highs", "clarabel"):
+        src, tgt = marginals(transport_plan(a, b, solver=s), grid.n_cells)
+        np.testing.assert_allclose(src, a.normalised(), atol=1e-6)
+        np.testing.assert_allclose(tgt, b.normalised(), atol=1e-6)
+
+
+@pytest.mark.parametrize("shift_cells", [(3, 0), (0, -2), (3, 4), (-1, 2)])
+@pytest.mark.parametrize("solver", ["pot", "highs"])
+def test_translated_blob_distance_is_the_shift(shift_cells, solver):
+    """W1(mu, mu shifted by v) = |v| for a Euclidean ground cost (Villani 2009, Remark 6.5)."""
+    grid = Grid((14, 14), 0.02)
+    a = blob(grid, (5, 6))
+    b = blob(grid, (5 + shift_cells[0], 6 + shift_cells[1]))
+    shift_m = 0.02 * float(np.hypot(*shift_cells))
+    assert emd_m(a, b, solver=solver) == pytest.approx(shift_m, rel=1e-9)
+    assert transport_plan(a, b, solver=solver).cost_m == pytest.approx(shift_m, rel=1e-9)
+
+
+def test_excess_mode_gives_the_full_cost():
+    rng = np.random.default_rng(3)
+    grid = Grid((12, 10), 0.02)
+    for _ in range(5):
+        a, b = random_map(grid, rng), random_map(grid, rng)
+        full = transport_plan(a, b, mode="full")
+        excess = transport_plan(a, b, mode="excess")
+        assert excess.cost_m == pytest.approx(full.cost_m, rel=1e-9)
+        assert np.all(excess.edge_lengths_m > 0)  # no mass "moves" onto its own cell
+        assert excess.mass.sum() < 1.0
+
+
+def test_identical_maps_cost_nothing():
+    rng = np.random.default_rng(4)
+    grid = Grid((6, 6), 0.02)
+    a = random_map(grid, rng)
+    assert emd_m(a, a) == 0.0
+    full = transport_plan(a, a)
+    assert full.cost_m == pytest.approx(0.0, abs=1e-15)
+    assert np.all(full.src == full.tgt)
+    excess = transport_plan(a, a, mode="excess")
+    assert excess.mass.size == 0 and excess.cost_m == 0.0
+
+
+def test_scale_invariance_and_symmetry():
+    rng = np.random.default_rng(5)
+    grid = Grid((8, 8), 0.02)
+    a, b = random_map(grid, rng), random_map(grid, rng)
+    assert emd_m(a, b) == pytest.approx(emd_m(b, a), rel=1e-9)
+    assert emd_m(a.with_heights(a.heights_m * 7.5), b) == pytest.approx(emd_m(a, b), rel=1e-9)
+
+
+def test_bad_input():
+    grid = Grid((4, 4), 0.02)
+    a = HeightMap(np.ones((4, 4)), grid)
+    with pytest.raises(ValueError, match="pot, highs, clarabel"):
+        transport_plan(a, a, solver="magic")
+    with pytest.raises(ValueError, match="full, excess"):
+        transport_plan(a, a, mode="half")
+    with pytest.raises(EmptyHeightMapError, match="source"):
+        transport_plan(grid.zeros(), a)
+    with pytest.raises(EmptyHeightMapError, match="target"):
+        transport_plan(a, grid.zeros())
+    other = HeightMap(np.ones((4, 4)), Grid((4, 4), 0.01))
+    with pytest.raises(ValueError, match="different grids"):
+        transport_plan(a, other)

@@ -38,11 +38,15 @@ def pose_error(T: np.ndarray, T_d: np.ndarray) -> np.ndarray:
 
 
 def solve_ik(setup: ArmSetup, T_d: np.ndarray, q_seed, q_rest=None, *, damping: float = 0.02,
-             nullspace_gain: float = 0.1, max_iter: int = 200, tol_m: float = 1e-6, tol_rad: float = 1e-5,
-             limit_margin_rad: float = 0.02, max_step_rad: float = 0.2) -> np.ndarray:
+             nullspace_gain: float = 0.1, max_iter: int = 200, tol_m: float = 2e-5, tol_rad: float = 2e-4,
+             limit_margin_rad: float = 0.02, max_step_rad: float = 0.2, accept_m: float = 5e-4,
+             accept_rad: float = 5e-3) -> np.ndarray:
     """One pose: iterate DLS from ``q_seed`` until the error is below ``tol_m`` / ``tol_rad``.
 
-    Raises :class:`UnreachableError` if it does not converge within the joint limits.
+    Near the edge of the reachable set (an outstretched elbow against its limit) the iteration can
+    stall a fraction of a millimetre short; a solution within ``accept_m`` / ``accept_rad`` is then
+    accepted (validation still holds the sweep line to 1 mm). Raises :class:`UnreachableError`
+    otherwise.
     """
     m = setup.model
     lo = m.q_min_rad + limit_margin_rad
@@ -65,6 +69,8 @@ def solve_ik(setup: ArmSetup, T_d: np.ndarray, q_seed, q_rest=None, *, damping: 
         if n > max_step_rad:
             dq *= max_step_rad / n
         q = np.clip(q + dq, lo, hi)
+    if np.linalg.norm(e[:3]) < accept_m and np.linalg.norm(e[3:]) < accept_rad:
+        return q
     p = T_d[:3, 3]
     raise UnreachableError(
         f"unreachable tool pose at table position ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m for robot model "

@@ -44,7 +44,7 @@ class SweepGeometry:
 
     sweep_height_m: float = 0.005
     clearance_height_m: float = 0.10
-    park_xy_m: tuple[float, float] = (0.25, -0.05)
+    park_xy_m: tuple[float, float] = (0.25, 0.05)
     sample_spacing_m: float = 0.005
     reference_yaw_rad: float = 0.0
 

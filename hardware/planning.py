@@ -19,6 +19,23 @@ from planners.heightmap import Grid, Sweep
 __all__ = ["SweepMotionPlanner", "PlannedSweep"]
 
 
+def _transit_poses(T_from: np.ndarray, T_to: np.ndarray, geom: SweepGeometry) -> np.ndarray:
+    """Vertical tool poses from ``T_from`` up to clearance height, then along the straight line at
+    clearance height to ``T_to`` with the yaw turning linearly (the shorter way round)."""
+    h = geom.sample_spacing_m
+    yaw0 = float(np.arctan2(T_from[1, 0], T_from[0, 0]))
+    yaw1 = float(np.arctan2(T_to[1, 0], T_to[0, 0]))
+    dyaw = (yaw1 - yaw0 + np.pi) % (2 * np.pi) - np.pi
+    p0 = T_from[:3, 3]
+    p_up = np.array([p0[0], p0[1], max(p0[2], geom.clearance_height_m)])
+    p1 = T_to[:3, 3]
+    n_up = max(2, int(np.ceil(abs(p_up[2] - p0[2]) / h)) + 1)
+    n_across = max(2, int(np.ceil(max(np.linalg.norm(p1 - p_up) / h, abs(dyaw) / 0.02))) + 1)
+    up = [down_pose(p0 + u * (p_up - p0), yaw0) for u in np.linspace(0, 1, n_up)]
+    across = [down_pose(p_up + u * (p1 - p_up), yaw0 + u * dyaw) for u in np.linspace(0, 1, n_across)[1:]]
+    return np.array(up + across)
+
+
 @dataclass
 class PlannedSweep:
     trajectory: Trajectory
@@ -46,7 +63,7 @@ class SweepMotionPlanner:
     def __init__(self, setup: ArmSetup, grid: Grid, geometry: SweepGeometry | None = None, *,
                  sweep_speed_mps: float = 0.1, move_speed_mps: float = 0.25, velocity_scale: float = 0.5,
                  acceleration_scale: float = 0.3, cartesian_accel_mps2: float = 1.0,
-                 validation_margin: float = 1.0, envelope_margin_m: float = 0.1, envelope_z_max_m: float = 0.6, sweep_margin_m: float = 1e-6,
+                 validation_margin: float = 1.0, envelope_margin_m: float = 0.25, envelope_z_max_m: float = 0.6, sweep_margin_m: float = 1e-6,
                  min_sweep_length_m: float = 0.005, filter_s=(0.02, 0.01), gridpoints: int = 60):
         self.setup = setup
         self.grid = grid
@@ -131,14 +148,26 @@ class SweepMotionPlanner:
 
     def _segments(self, segs, q_meas: np.ndarray, seed: np.ndarray) -> list[Trajectory]:
         setup = self.setup
-        # the approach pose from the seed, pulled towards the home posture
-        q_app = solve_ik(setup, segs[0].poses[0], seed, q_rest=setup.model.q_home_rad)
-        n_transit = max(3, int(np.ceil(np.abs(q_app - q_meas).max() / 0.02)) + 1)
-        u = np.linspace(0.0, 1.0, n_transit)[:, None]
-        q_transit = q_meas + u * (q_app - q_meas)
+        q_start = q_meas
+        T_c = setup.tool_pose(q_meas)
+        if np.arccos(np.clip(-T_c[2, 2], -1, 1)) < np.radians(2.0):
+            # the blade already hangs vertically (the park pose after a sweep): a Cartesian transit at
+            # clearance height, so the tool never dips towards the table between configurations
+            poses = _transit_poses(T_c, segs[0].poses[0], self.geometry)
+            q_tr = track_path(setup, poses, q_meas)
+            q_tr[0] = q_meas
+            p_tr = poses[:, :3, 3]
+            q_app = q_tr[-1]
+        else:
+            # any other posture (e.g. the first sweep from wherever the arm stands): a joint-space line
+            # to the approach configuration, pulled towards the home posture
+            q_app = solve_ik(setup, segs[0].poses[0], seed, q_rest=setup.model.q_home_rad)
+            n_transit = max(3, int(np.ceil(np.abs(q_app - q_start).max() / 0.02)) + 1)
+            u = np.linspace(0.0, 1.0, n_transit)[:, None]
+            q_tr = q_start + u * (q_app - q_start)
+            p_tr = setup.tool_position(q_tr)
         parts = []
-        tr = parameterize_segment(q_transit, setup.tool_position(q_transit), self.move_speed_mps, self.limits,
-                                  setup.model.name, "transit")
+        tr = parameterize_segment(q_tr, p_tr, self.move_speed_mps, self.limits, setup.model.name, "transit")
         if tr is not None:
             parts.append(tr)
         q = q_app

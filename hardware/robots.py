@@ -177,7 +177,9 @@ class FrankyRobot(RobotBase):
         self.hostname = hostname
 
     def measured_q(self) -> np.ndarray:
-        return np.array(self._robot.current_joint_positions, dtype=float)
+        # libfranka checks a motion's first command against the desired configuration q_d (the last
+        # commanded one), which also does not sag with tracking error; plan from it
+        return np.array(self._robot.state.q_d, dtype=float)
 
     def _execute(self, trajectory: Trajectory) -> ExecutionResult:
         f = self._franky
@@ -232,7 +234,7 @@ class PandaPyRobot(RobotBase):
         self.hostname = hostname
 
     def measured_q(self) -> np.ndarray:
-        return np.array(self._panda.q, dtype=float)
+        return np.array(self._panda.get_state().q_d, dtype=float)  # see FrankyRobot.measured_q
 
     def _execute(self, trajectory: Trajectory) -> ExecutionResult:
         ctrl = self._pp.controllers.JointPosition()

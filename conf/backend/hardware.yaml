@@ -13,10 +13,10 @@ sensor: fake           # fake | realsense | replay
 replay_path: null      # replay: a .npy/.npz file or a folder of them
 replay_frame: table    # replay point clouds are in the table or the camera frame
 # calibration: base pose in the table frame (origin = workspace's lower-left corner, z up)
-base_xyz_m: [0.25, -0.25, 0.0]          # centred, 0.25 m behind the near edge, table at base height
+base_xyz_m: [0.25, -0.25, -0.15]        # centred, 0.25 m behind the near edge, 0.15 m below the table top
 base_rpy_rad: [0.0, 0.0, 1.5707963267948966]  # base x axis points into the workspace (+y)
 # the spatula: tool point = centre of the blade's lower edge, in the flange frame
-tool_xyz_m: [0.0, 0.0, 0.25]
+tool_xyz_m: [0.0, 0.0, 0.20]
 tool_rpy_rad: [0.0, 0.0, 0.0]
 spatula_width_m: 0.07
 geometry:
@@ -32,7 +32,7 @@ motion:
   acceleration_scale: 0.3    # fraction of the joint acceleration limits given to toppra
   cartesian_accel_mps2: 1.0
   validation_margin: 1.0     # validate against this fraction of the model's limits
-  envelope_margin_m: 0.1     # the tool may leave the workspace rectangle by this much
+  envelope_margin_m: 0.25    # the tool may leave the workspace rectangle by this much (transits)
   envelope_z_max_m: 0.6
 camera:                      # depth camera: pinhole model + extrinsics (T_table_cam)
   xyz_m: [0.25, 0.25, 0.9]

@@ -15,9 +15,10 @@ Choices (``conf/backend/hardware.yaml``):
 * ``robot_model``: ``fer`` (Panda) or ``fr3`` (``conf/robot_model/``).
 
 Cell layout (defaults, documented in the README): the table frame is the workspace frame, the
-robot base sits at ``(0.25, -0.25, 0)`` m — centred 0.25 m behind the workspace's near edge, table
-top at base height — facing the workspace (yaw +90 deg), so the whole 0.5 m x 0.5 m workspace is
-reachable with the blade vertical.
+robot base sits at ``(0.25, -0.25, -0.15)`` m — centred 0.25 m behind the workspace's near edge,
+its mounting plate 0.15 m below the table top — facing the workspace (yaw +90 deg); with a 0.20 m
+spatula the whole 0.5 m x 0.5 m workspace is reachable with the blade vertical by both the Panda
+and the FR3 (tests/test_hardware_trajectory.py plans random sweeps over all of it).
 """
 
 from __future__ import annotations
@@ -48,8 +49,8 @@ class HardwareWorld(World):
     def __init__(self, grid: Grid, volume_m3: float, robot: str = "fake", robot_model: str = "fr3",
                  sensor: str = "fake", dry_run: bool = False, hostname: str | None = None, realtime: bool = True,
                  replay_path: str | None = None, replay_frame: str = "table",
-                 base_xyz_m=(0.25, -0.25, 0.0), base_rpy_rad=(0.0, 0.0, np.pi / 2),
-                 tool_xyz_m=(0.0, 0.0, 0.25), tool_rpy_rad=(0.0, 0.0, 0.0),
+                 base_xyz_m=(0.25, -0.25, -0.15), base_rpy_rad=(0.0, 0.0, np.pi / 2),
+                 tool_xyz_m=(0.0, 0.0, 0.2), tool_rpy_rad=(0.0, 0.0, 0.0),
                  spatula_width_m: float = DEFAULT_SPATULA_WIDTH_M, geometry: dict | None = None,
                  motion: dict | None = None, camera: dict | None = None, fusion: dict | None = None,
                  fake: dict | None = None, franky: dict | None = None, **_ignored):

@@ -21,12 +21,12 @@ solver:
 spatula:
   thickness_m: 0.005           # blade thickness along the sweep (width comes from the planner's sweep: 0.07 m)
   height_m: 0.12
-  speed_mps: 0.15              # along the sweep
-  vertical_speed_mps: 0.2      # lowering and lifting
+  speed_mps: 0.25              # along the sweep
+  vertical_speed_mps: 0.4      # lowering and lifting
   clearance_m: 0.0005          # blade edge above the table while sweeping
   approach_m: 0.0
   lift_height_m: 0.01          # travel height above the tallest grain
-  settle_s: 0.6                # at most this long to let material settle after a sweep
+  settle_s: 0.4                # at most this long to let material settle after a sweep
 camera:
   height_m: 0.8                # above the table centre, looking down
   width_px: 320

@@ -17,7 +17,8 @@ Per-particle state (``n`` particles, sorted by grid cell, bottom layer first):
 Parameters: one float array ``prm`` (kernel arguments of vector type cost ~0.15 ms each to
 set from Python, an array costs nothing), in blocks of 16: ``prm[0:16]`` (M) material,
 ``prm[16:32]`` (S) shapes, ``prm[32:48]`` (T) more shapes, ``prm[48:54]`` the domain box
-(min corner, max corner) outside which a particle counts as escaped.
+(min corner, max corner) outside which a particle counts as escaped, ``prm[54]`` an absolute
+speed limit (m/s; infinite except for gentle preparation of packings).
 
 * ``M`` material: 0 r, 1 d = 2r, 2 shock-propagation k (per diameter of height), 3 mu_s, 4 mu_k,
   5/6 ground mu_s/mu_k, 7/8 tool mu_s/mu_k, 9/10 wall mu_s/mu_k;
@@ -37,6 +38,9 @@ __all__ = ["MAX_NEIGHBOURS", "N_SHAPES"]
 MAX_NEIGHBOURS = 24
 #: Shape contact slots per particle: ground, wall, tool, cylinder.
 N_SHAPES = 4
+#: Particles per serial block in reducing kernels: float atomics cost ~70 ns each on the CPU
+#: backend, so maxima and counts are reduced per block and combined with one atomic per block.
+BLOCK = 64
 
 vec3 = ti.math.vec3
 P16 = ti.types.vector(16, ti.f32)
@@ -131,7 +135,7 @@ def _static_shapes(q: vec3, r: ti.f32, prm: ti.template(), lams: ti.template(), 
         if pen > 0.0:
             q -= pen * ex / rr
             if acc == 1:
-                lams[i, 3] += pen
+                lams[i, 3] = lams[i, 3] + pen
     if prm[16 + 4] > 0.5:
         pw = 0.0
         if q.x < prm[16 + 0] + r:
@@ -147,10 +151,10 @@ def _static_shapes(q: vec3, r: ti.f32, prm: ti.template(), lams: ti.template(), 
             pw += q.y - (prm[16 + 3] - r)
             q.y = prm[16 + 3] - r
         if acc == 1 and pw > 0.0:
-            lams[i, 1] += pw
+            lams[i, 1] = lams[i, 1] + pw
     if q.z < r:
         if acc == 1:
-            lams[i, 0] += r - q.z
+            lams[i, 0] = lams[i, 0] + r - q.z
         q.z = r
     return q
 
@@ -174,24 +178,65 @@ def _friction(rt: vec3, L: ti.f32, mu_s: ti.f32, mu_k: ti.f32, w: ti.f32) -> vec
 # substep
 
 
+@ti.func
+def _predict(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.template(), cnt: ti.template(),
+             nb: ti.template(), nnb: ti.template(), n: ti.i32, dt: ti.f32, g: ti.f32, sleep_steps: ti.i32,
+             d: ti.f32, v_wake: ti.f32) -> ti.f32:
+    """Wake, then predict (Macklin et al. 2014, Alg. 1): symplectic Euler ``v += dt g``,
+    ``x* = x + dt v``; sleeping particles stay put. A sleeping particle wakes when a touching
+    neighbour moved faster than ``v_wake`` in the last substep. Returns the largest distance of a
+    predicted position from its place at the last neighbour-list build (m)."""
+    moved = 0.0
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        m = 0.0
+        for i in range(blk * BLOCK, ti.min(n, blk * BLOCK + BLOCK)):
+            if cnt[i] >= sleep_steps:
+                for s in range(nnb[i]):
+                    j = nb[i, s]
+                    if cnt[j] < sleep_steps and v[j].norm() > v_wake and (x[i] - x[j]).norm() < 1.05 * d:
+                        cnt[i] = 0
+            if cnt[i] >= sleep_steps:
+                p[i] = x[i]
+                v[i] = vec3(0.0, 0.0, 0.0)
+            else:
+                vi = v[i]
+                vi.z -= g * dt
+                v[i] = vi
+                pi = x[i] + dt * vi
+                p[i] = pi
+                m = ti.max(m, (pi - xb[i]).norm())
+        ti.atomic_max(moved, m)
+    return moved
+
+
 @ti.kernel
-def predict(x: V3A, p: V3A, v: V3A, cnt: IA, n: ti.i32, dt: ti.f32, g: ti.f32, sleep_steps: ti.i32):
-    """Symplectic Euler prediction ``v += dt g``, ``x* = x + dt v`` (Macklin et al. 2014, Alg. 1);
-    sleeping particles stay put."""
+def predict(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, nb: IA2, nnb: IA, n: ti.i32, dt: ti.f32, g: ti.f32,
+            sleep_steps: ti.i32, d: ti.f32, v_wake: ti.f32) -> ti.f32:
+    return _predict(x, p, v, xb, cnt, nb, nnb, n, dt, g, sleep_steps, d, v_wake)
+
+
+@ti.func
+def _contact_shares(x: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
+                    wsh: ti.template(), n: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
+    """Each contact's share ``w_i / (w_i + w_j)`` for this substep (see :func:`_share`), from the
+    heights at the start of the substep (mass scaling is fixed per substep, as in Macklin et al.
+    2014, Sec. 7.1); computed once instead of in every iteration (one ``exp`` per contact)."""
+    d, k = prm[1], prm[2]
     for i in range(n):
-        if cnt[i] >= sleep_steps:
-            p[i] = x[i]
-            v[i] = vec3(0.0, 0.0, 0.0)
-        else:
-            vi = v[i]
-            vi.z -= g * dt
-            v[i] = vi
-            p[i] = x[i] + dt * vi
+        if cnt[i] < sleep_steps:
+            for s in range(nnb[i]):
+                j = nb[i, s]
+                wsh[i, s] = _share(x[i].z, x[j].z, k, d, ti.cast(cnt[j] >= sleep_steps, ti.i32))
 
 
 @ti.kernel
-def prestabilise(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, lams: FA2, n: ti.i32, prm: FA,
-                 sleep_steps: ti.i32):
+def contact_shares(x: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, n: ti.i32, prm: FA, sleep_steps: ti.i32):
+    _contact_shares(x, cnt, nb, nnb, wsh, n, prm, sleep_steps)
+
+
+@ti.func
+def _prestabilise(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
+                  wsh: ti.template(), lams: ti.template(), n: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
     """Pre-stabilisation (Macklin et al. 2014, Sec. 5.2): solve contacts on the current positions
     x and apply the same correction to x and x*, which removes initial overlap without turning it
     into velocity (spawned or deeply pressed piles do not explode)."""
@@ -209,15 +254,22 @@ def prestabilise(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, lams: FA2, n: ti.i32
                     nrm = vec3(0.0, 0.0, 1.0)
                     if dist > 1e-9:
                         nrm = dv / dist
-                    xi += _share(xi.z, x[j].z, k, d, ti.cast(cnt[j] >= sleep_steps, ti.i32)) * (d - dist) * nrm
+                    xi += wsh[i, s] * (d - dist) * nrm
             xi = _static_shapes(xi, r, prm, lams, i, 0)
             x[i] = xi
-            p[i] += xi - x0
+            p[i] = p[i] + xi - x0
 
 
 @ti.kernel
-def solve_contacts(p: V3A, cnt: IA, nb: IA2, nnb: IA, lam: FA2, lams: FA2, n: ti.i32, prm: FA,
-                   sleep_steps: ti.i32):
+def prestabilise(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lams: FA2, n: ti.i32, prm: FA,
+                 sleep_steps: ti.i32):
+    _prestabilise(x, p, cnt, nb, nnb, wsh, lams, n, prm, sleep_steps)
+
+
+@ti.func
+def _solve_contacts(p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
+                    wsh: ti.template(), lam: ti.template(), lams: ti.template(), n: ti.i32, prm: ti.template(),
+                    sleep_steps: ti.i32):
     """One contact iteration on x*, in place (Gauss-Seidel order: particles are sorted by cell,
     bottom layer first, and each contact's correction is applied at once).
 
@@ -241,19 +293,26 @@ def solve_contacts(p: V3A, cnt: IA, nb: IA2, nnb: IA, lam: FA2, lams: FA2, n: ti
                     if dist > 1e-9:
                         nrm = dv / dist
                     c = d - dist
-                    pi += _share(pi.z, pj.z, k, d, ti.cast(cnt[j] >= sleep_steps, ti.i32)) * c * nrm
-                    lam[i, s] += c
+                    pi += wsh[i, s] * c * nrm
+                    lam[i, s] = lam[i, s] + c
             pen, nrm = _tool_contact(pi, r, prm, 1)
             if pen > 0.0:
                 pi += pen * nrm
-                lams[i, 2] += pen
+                lams[i, 2] = lams[i, 2] + pen
             pi = _static_shapes(pi, r, prm, lams, i, 1)
             p[i] = pi
 
 
 @ti.kernel
-def friction(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, lam: FA2, lams: FA2, flag: IA, n: ti.i32, prm: FA,
-             sleep_steps: ti.i32):
+def solve_contacts(p: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, n: ti.i32, prm: FA,
+                   sleep_steps: ti.i32):
+    _solve_contacts(p, cnt, nb, nnb, wsh, lam, lams, n, prm, sleep_steps)
+
+
+@ti.func
+def _friction_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
+                   wsh: ti.template(), lam: ti.template(), lams: ti.template(), flag: ti.template(), n: ti.i32,
+                   prm: ti.template(), sleep_steps: ti.i32):
     """One friction pass after the contact iterations, with each contact's summed penetration as
     the normal measure (Macklin et al. 2014, eqs. 23-24, applied once per substep: friction in
     every iteration locked piles at about 45 degrees in an earlier prototype). Relative motion is
@@ -277,8 +336,7 @@ def friction(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, lam: FA2, lams: FA2, fla
                         nrm = dv / dist
                         rel = (pi - xi) - (pj - x[j])
                         rt = rel - rel.dot(nrm) * nrm
-                        w = _share(pi.z, pj.z, k, d, ti.cast(cnt[j] >= sleep_steps, ti.i32))
-                        pi += _friction(rt, L, prm[3], prm[4], w)
+                        pi += _friction(rt, L, prm[3], prm[4], wsh[i, s])
                     lam[i, s] = 0.0
             L = lams[i, 0]
             if L > 0.0:  # table
@@ -318,9 +376,15 @@ def friction(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, lam: FA2, lams: FA2, fla
 
 
 @ti.kernel
-def update(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, flag: IA, n: ti.i32, dt: ti.f32, vcap: ti.f32,
-           damp: ti.f32, v_sleep: ti.f32, sleep_steps: ti.i32, prm: FA,
-           out: FA):
+def friction(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, flag: IA, n: ti.i32, prm: FA,
+             sleep_steps: ti.i32):
+    _friction_pass(x, p, cnt, nb, nnb, wsh, lam, lams, flag, n, prm, sleep_steps)
+
+
+@ti.func
+def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.template(), cnt: ti.template(),
+            flag: ti.template(), n: ti.i32, dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32,
+            sleep_steps: ti.i32, prm: ti.template(), out: ti.template()):
     """Velocity update ``v = (x* - x) / dt`` and commit (Macklin et al. 2014, Alg. 1), with
 
     * a speed clamp: contact corrections may not speed a particle up beyond
@@ -334,67 +398,65 @@ def update(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, flag: IA, n: ti.i32, dt: ti
     escaped particles, 3 awake particles (all over this substep).
     """
     r = prm[0]
-    for i in range(n):
-        near_tool = 0
-        if prm[16 + 5] > 0.5:
-            pen, nrm = _tool_contact(x[i], r + prm[32 + 8], prm, 1)
-            if pen > 0.0:
-                near_tool = 1
-        if cnt[i] >= sleep_steps:
-            if near_tool == 1:
-                cnt[i] = 0
-        else:
-            pi = p[i]
-            vn = (pi - x[i]) / dt
-            sp = vn.norm()
-            cap = ti.max(v[i].norm(), vcap)
-            if sp > cap:
-                vn *= cap / sp
-            if flag[i] == 1:
-                vn *= damp
-            sp = vn.norm()
-            bad = 0
-            if not (sp < 1e30):  # NaN or inf
-                bad = 1
-            for a in ti.static(range(3)):
-                if not (pi[a] >= prm[48 + a] and pi[a] <= prm[51 + a]):
-                    bad = 1
-            if bad == 1:
-                ti.atomic_add(out[2], 1.0)
-            x[i] = pi
-            if near_tool == 1 or sp >= v_sleep:
-                cnt[i] = 0
-            else:
-                cnt[i] += 1
+    for a in range(4):
+        out[a] = 0.0
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        vmax, dmax, nbad, nawake = 0.0, 0.0, 0, 0
+        for i in range(blk * BLOCK, ti.min(n, blk * BLOCK + BLOCK)):
+            near_tool = 0
+            if prm[16 + 5] > 0.5:
+                pen, nrm = _tool_contact(x[i], r + prm[32 + 8], prm, 1)
+                if pen > 0.0:
+                    near_tool = 1
             if cnt[i] >= sleep_steps:
-                vn = vec3(0.0, 0.0, 0.0)
-            v[i] = vn
-            ti.atomic_max(out[0], sp)
-            ti.atomic_max(out[1], (pi - xb[i]).norm())
-            ti.atomic_add(out[3], 1.0)
+                if near_tool == 1:
+                    cnt[i] = 0
+            else:
+                pi = p[i]
+                vn = (pi - x[i]) / dt
+                sp = vn.norm()
+                cap = ti.min(ti.max(v[i].norm(), vcap), prm[54])
+                if sp > cap:
+                    vn *= cap / sp
+                if flag[i] == 1:
+                    vn *= damp
+                sp = vn.norm()
+                bad = 0
+                if not (sp < 1e30):  # NaN or inf
+                    bad = 1
+                for a in ti.static(range(3)):
+                    if not (pi[a] >= prm[48 + a] and pi[a] <= prm[51 + a]):
+                        bad = 1
+                if bad == 1:
+                    nbad += 1
+                x[i] = pi
+                if near_tool == 1 or sp >= v_sleep:
+                    cnt[i] = 0
+                else:
+                    cnt[i] = cnt[i] + 1
+                if cnt[i] >= sleep_steps:
+                    vn = vec3(0.0, 0.0, 0.0)
+                v[i] = vn
+                vmax = ti.max(vmax, sp)
+                dmax = ti.max(dmax, (pi - xb[i]).norm())
+                nawake += 1
+        ti.atomic_max(out[0], vmax)
+        ti.atomic_max(out[1], dmax)
+        ti.atomic_add(out[2], ti.cast(nbad, ti.f32))
+        ti.atomic_add(out[3], ti.cast(nawake, ti.f32))
 
 
 @ti.kernel
-def wake(x: V3A, v: V3A, cnt: IA, nb: IA2, nnb: IA, n: ti.i32, d: ti.f32, v_wake: ti.f32, sleep_steps: ti.i32):
-    """Wake a sleeping particle when a touching neighbour moves faster than ``v_wake``."""
-    for i in range(n):
-        if cnt[i] >= sleep_steps:
-            for s in range(nnb[i]):
-                j = nb[i, s]
-                if cnt[j] < sleep_steps and v[j].norm() > v_wake and (x[i] - x[j]).norm() < 1.05 * d:
-                    cnt[i] = 0
+def update(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, flag: IA, n: ti.i32, dt: ti.f32, vcap: ti.f32,
+           damp: ti.f32, v_sleep: ti.f32, sleep_steps: ti.i32, prm: FA,
+           out: FA):
+    _update(x, p, v, xb, cnt, flag, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
 
 
 @ti.kernel
 def set_sleep(cnt: IA, n: ti.i32, value: ti.i32):
     for i in range(n):
         cnt[i] = value
-
-
-@ti.kernel
-def clear_out(out: FA):
-    for a in range(out.shape[0]):
-        out[a] = 0.0
 
 
 # ----------------------------------------------------------------------------------------------
@@ -407,10 +469,15 @@ def bounds(p: V3A, n: ti.i32, out: FA):
     for a in ti.static(range(3)):
         out[a] = 1e30
         out[3 + a] = -1e30
-    for i in range(n):
+    for blk in range((n + BLOCK - 1) // BLOCK):
+        lo = vec3(1e30, 1e30, 1e30)
+        hi = vec3(-1e30, -1e30, -1e30)
+        for i in range(blk * BLOCK, ti.min(n, blk * BLOCK + BLOCK)):
+            lo = ti.min(lo, p[i])
+            hi = ti.max(hi, p[i])
         for a in ti.static(range(3)):
-            ti.atomic_min(out[a], p[i][a])
-            ti.atomic_max(out[3 + a], p[i][a])
+            ti.atomic_min(out[a], lo[a])
+            ti.atomic_max(out[3 + a], hi[a])
 
 
 @ti.func
@@ -480,7 +547,8 @@ def neighbours(p: V3A, xb: V3A, start: IA, count: IA, nb: IA2, nnb: IA, lam: FA2
                             k += 1
         nnb[i] = ti.min(k, MAX_NEIGHBOURS)
         xb[i] = pi
-        ti.atomic_max(out[0], ti.cast(k, ti.f32))
+        if ti.cast(k, ti.f32) > out[0]:  # read first: float atomics are slow on the CPU
+            ti.atomic_max(out[0], ti.cast(k, ti.f32))
     return ti.cast(out[0], ti.i32)
 
 
@@ -507,6 +575,26 @@ def max_overlap(x: V3A, nb: IA2, nnb: IA, n: ti.i32, d: ti.f32, out: FA):
     out[0] = 0.0
     out[1] = 0.0
     for i in range(n):
+        m = 0.0
         for s in range(nnb[i]):
-            ti.atomic_max(out[0], d - (x[i] - x[nb[i, s]]).norm())
-        ti.atomic_max(out[1], 0.5 * d - x[i].z)
+            m = ti.max(m, d - (x[i] - x[nb[i, s]]).norm())
+        if m > out[0]:
+            ti.atomic_max(out[0], m)
+        if 0.5 * d - x[i].z > out[1]:
+            ti.atomic_max(out[1], 0.5 * d - x[i].z)
+
+
+@ti.kernel
+def solve_substep(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2,
+                  flag: IA, n: ti.i32, prm: FA, sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(),
+                  dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, out: FA):
+    """Everything of a substep after the prediction and the neighbour-list check, fused into one
+    launch (each stage is a top-level parallel loop; Python's per-launch overhead, ~0.1 ms, is paid
+    once): shares, pre-stabilisation, contact iterations, friction, velocity update."""
+    _contact_shares(x, cnt, nb, nnb, wsh, n, prm, sleep_steps)
+    for _ in ti.static(range(prestab)):
+        _prestabilise(x, p, cnt, nb, nnb, wsh, lams, n, prm, sleep_steps)
+    for _ in ti.static(range(iters)):
+        _solve_contacts(p, cnt, nb, nnb, wsh, lam, lams, n, prm, sleep_steps)
+    _friction_pass(x, p, cnt, nb, nnb, wsh, lam, lams, flag, n, prm, sleep_steps)
+    _update(x, p, v, xb, cnt, flag, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)

@@ -167,6 +167,7 @@ class GranularSolver:
             ti.ndarray(ti.i32, c) for _ in range(8))
         self.nb = ti.ndarray(ti.i32, (c, K.MAX_NEIGHBOURS))
         self.lam = ti.ndarray(ti.f32, (c, K.MAX_NEIGHBOURS))
+        self.wsh = ti.ndarray(ti.f32, (c, K.MAX_NEIGHBOURS))
         self.lams = ti.ndarray(ti.f32, (c, K.N_SHAPES))
         self.out = ti.ndarray(ti.f32, 8)
         self.prm = ti.ndarray(ti.f32, 64)
@@ -193,6 +194,18 @@ class GranularSolver:
         self._prm[0:16] = self.material_vector
         margin = 0.01 + 2 * self.material.radius_m
         self._prm[48:54] = (x0 - margin, y0 - margin, -margin, x1 + margin, y1 + margin, z_max_of(self.bounds_m) + margin)
+        self._prm[54] = 1e30
+        self._prm_dirty = True
+
+    def set_friction_scale(self, scale: float = 1.0) -> None:
+        """Scale every friction coefficient (0: frictionless, e.g. to pack a column densely
+        before a test; 1: the material's values)."""
+        self._prm[3:11] = self.material_vector[3:11] * float(scale)
+        self._prm_dirty = True
+
+    def set_speed_limit(self, speed_mps: float | None = None) -> None:
+        """An absolute speed limit (m/s) for gentle preparation of packings (``None``: none)."""
+        self._prm[54] = 1e30 if speed_mps is None else float(speed_mps)
         self._prm_dirty = True
 
     def set_tool(self, pose=None, prev_pose=None, half_thickness_m=0.0025, half_width_m=0.035, height_m=0.1):
@@ -297,9 +310,7 @@ class GranularSolver:
         K.prefix_sum(self.cell_count, self.cell_start, self.cell_cursor, int(np.prod(dims)))
         K.scatter(self.cid, self.cell_cursor, self.perm, self.n, self.x, self.p, self.v, self.cnt, self.pid,
                   self.x2, self.p2, self.v2, self.cnt2, self.pid2)
-        # positions moved in memory: recount the cells in the new order (counts are unchanged)
-        K.count_cells(self.p, self.cid, self.cell_count, self.n, org, inv, dims_v)
-        K.prefix_sum(self.cell_count, self.cell_start, self.cell_cursor, int(np.prod(dims)))
+        # sorted by cell now: the counts and starts still hold for the new order
         k = K.neighbours(self.p, self.xb, self.cell_start, self.cell_count, self.nb, self.nnb, self.lam, self.n,
                          org, inv, dims_v, radius, self.out)
         self.max_neighbours = int(k)
@@ -321,23 +332,17 @@ class GranularSolver:
             self.prm.from_numpy(self._prm)
             self._prm_dirty = False
         P = self.prm
-        K.predict(self.x, self.p, self.v, self.cnt, self.n, dt, pr.gravity_mps2, sleep_steps)
-        # the list covers all contacts while no particle has moved half the skin since the build
-        moved = self._last_out[1] + 2.0 * self._last_out[0] * dt
-        if self._force_rebuild or moved > 0.5 * pr.skin_radii * self.material.radius_m:
-            self.rebuild()
-        for _ in range(int(pr.prestab_iterations)):
-            K.prestabilise(self.x, self.p, self.cnt, self.nb, self.nnb, self.lams, self.n, P, sleep_steps)
-        for _ in range(int(pr.iterations)):
-            K.solve_contacts(self.p, self.cnt, self.nb, self.nnb, self.lam, self.lams, self.n, P, sleep_steps)
-        K.friction(self.x, self.p, self.cnt, self.nb, self.nnb, self.lam, self.lams, self.flag, self.n, P, sleep_steps)
-        x0, x1, y0, y1, zmax = self.bounds_m
         r = self.material.radius_m
-        K.clear_out(self.out)
-        K.update(self.x, self.p, self.v, self.xb, self.cnt, self.flag, self.n, dt, pr.speed_cap_mps,
-                 math.exp(-pr.damping_per_s * dt), pr.sleep_speed_mps, sleep_steps, P, self.out)
-        if pr.sleeping:
-            K.wake(self.x, self.v, self.cnt, self.nb, self.nnb, self.n, 2 * r, pr.wake_speed_mps, sleep_steps)
+        moved = K.predict(self.x, self.p, self.v, self.xb, self.cnt, self.nb, self.nnb, self.n, dt,
+                          pr.gravity_mps2, sleep_steps, 2 * r, pr.wake_speed_mps if pr.sleeping else 1e30)
+        # the list holds every contact while no particle is more than half the skin from where it
+        # was at the build (a margin of 0.1 r covers the corrections within the substep)
+        if self._force_rebuild or moved + 0.1 * r > 0.5 * pr.skin_radii * r:
+            self.rebuild()
+        K.solve_substep(self.x, self.p, self.v, self.xb, self.cnt, self.nb, self.nnb, self.wsh, self.lam, self.lams,
+                        self.flag, self.n, P, sleep_steps, int(pr.prestab_iterations), int(pr.iterations), dt,
+                        pr.speed_cap_mps, math.exp(-pr.damping_per_s * dt), pr.sleep_speed_mps, self.out)
+        x0, x1, y0, y1, zmax = self.bounds_m
         out = self.out.to_numpy()
         self._last_out = out
         self.time_s += dt

@@ -1,0 +1,152 @@
+"""Simulator speed: particle-iterations per second and real-time factor on a settled 10k-particle
+pile, a per-stage breakdown, and (with ``--episode``) the wall time of the default 50-sweep letter
+episode. Prints a Markdown block for benchmarks/RESULTS.md ("Simulator" section).
+
+    .venv/bin/python benchmarks/bench_sim.py [--particles 10000] [--seconds 0.5] [--episode]
+
+Particle-iterations = particles x contact iterations x substeps (the main solve; the
+pre-stabilisation and friction passes come on top and are included in the wall time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def settled_scene(n_particles: int, seed: int = 0):
+    from sandsim.inits import InitialDistribution
+    from sandsim.sim import Scene
+
+    scene = Scene("sand")
+    volume = n_particles * scene.material.particle_volume_m3 / scene.material.packing_fraction
+    init = InitialDistribution("blob1", seed=seed)
+    scene.spawn(init, volume, np.random.default_rng(seed), settle=True, max_settle_s=4.0)
+    return scene
+
+
+def timed_run(scene, seconds: float, sleeping: bool) -> dict:
+    import taichi as ti
+
+    solver = scene.solver
+    solver.params.sleeping = sleeping
+    solver.wake_all()
+    steps = int(round(seconds * solver.params.substep_hz))
+    for _ in range(20):  # warm-up (compilation, caches)
+        solver.substep()
+    ti.sync()
+    r0 = solver.rebuilds
+    t0 = time.perf_counter()
+    awake = 0
+    for _ in range(steps):
+        awake += solver.substep()["awake"]
+    ti.sync()
+    wall = time.perf_counter() - t0
+    it = solver.params.iterations
+    return {"wall_s": wall, "sim_s": steps * solver.params.dt_s, "substeps": steps,
+            "pit_per_s": solver.n * it * steps / wall, "awake_pit_per_s": awake * it / wall,
+            "rtf": steps * solver.params.dt_s / wall, "ms_per_substep": 1e3 * wall / steps,
+            "rebuilds_per_substep": (solver.rebuilds - r0) / steps, "awake_mean": awake / steps}
+
+
+def stage_breakdown(scene, steps: int = 100) -> dict:
+    """Milliseconds per substep of each stage (synchronised around each launch)."""
+    import taichi as ti
+
+    from sandsim.sim import kernels as K
+
+    s = scene.solver
+    pr = s.params
+    pr.sleeping = False
+    s.wake_all()
+    P = s.prm
+    r = s.material.radius_m
+    dt = pr.dt_s
+    big = 1 << 30
+    acc = {"predict": 0.0, "rebuild": 0.0, "shares": 0.0, "prestabilise": 0.0, "solve": 0.0, "friction": 0.0, "update": 0.0}
+
+    def t(name, fn):
+        ti.sync()
+        a = time.perf_counter()
+        res = fn()
+        ti.sync()
+        acc[name] += time.perf_counter() - a
+        return res
+
+    for _ in range(steps):
+        t("predict", lambda: K.predict(s.x, s.p, s.v, s.xb, s.cnt, s.nb, s.nnb, s.n, dt, pr.gravity_mps2, big, 2 * r, 1e30))
+        t("rebuild", s.rebuild)
+        t("shares", lambda: K.contact_shares(s.x, s.cnt, s.nb, s.nnb, s.wsh, s.n, P, big))
+        t("prestabilise", lambda: K.prestabilise(s.x, s.p, s.cnt, s.nb, s.nnb, s.wsh, s.lams, s.n, P, big))
+        for _ in range(pr.iterations):
+            t("solve", lambda: K.solve_contacts(s.p, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, s.n, P, big))
+        t("friction", lambda: K.friction(s.x, s.p, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, s.flag, s.n, P, big))
+        t("update", lambda: K.update(s.x, s.p, s.v, s.xb, s.cnt, s.flag, s.n, dt, pr.speed_cap_mps, 1.0,
+                                     pr.sleep_speed_mps, big, P, s.out))
+    return {k: 1e3 * v / steps for k, v in acc.items()}
+
+
+def episode_wall_s() -> tuple[float, str]:
+    out = Path("/tmp/bench_sim_episode")
+    cmd = [sys.executable, "-m", "sandsim", "+task=letter", "planner=ours", "backend=sim", "progress=false",
+           f"hydra.run.dir={out}"]
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    line = (res.stdout.strip().splitlines() or [res.stderr.strip()[-300:]])[-1]
+    return wall, line
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--particles", type=int, default=10000)
+    ap.add_argument("--seconds", type=float, default=0.5)
+    ap.add_argument("--episode", action="store_true", help="also time the default 50-sweep letter episode")
+    args = ap.parse_args()
+    from sandsim.sim import ensure_taichi
+
+    ensure_taichi("cpu")
+    load0 = os.getloadavg()
+    scene = settled_scene(args.particles)
+    print(f"settled {scene.n} particles, {scene.solver.max_neighbours} max neighbours", flush=True)
+    awake = timed_run(scene, args.seconds, sleeping=False)
+    stages = stage_breakdown(scene)
+    scene = settled_scene(args.particles)
+    asleep = timed_run(scene, args.seconds, sleeping=True)
+    p = scene.params
+    lines = [
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Taichi CPU backend; "
+        f"load average before {load0[0]:.2f} (machine shared with other engineers).",
+        f"Scene: settled blob1 pile of {scene.n} sand particles (r = {scene.material.radius_m * 1e3:.1f} mm), "
+        f"{p.substep_hz:g} Hz substeps x {p.iterations} iterations (+{p.prestab_iterations} pre-stabilisation, 1 friction pass).",
+        "",
+        "| mode | ms / substep | particle-iterations / s | real-time factor | rebuilds / substep |",
+        "|---|---|---|---|---|",
+        f"| all awake (sleeping off) | {awake['ms_per_substep']:.2f} | {awake['pit_per_s'] / 1e6:.1f} M | "
+        f"{awake['rtf']:.2f} | {awake['rebuilds_per_substep']:.2f} |",
+        f"| resting pile, sleeping on | {asleep['ms_per_substep']:.2f} | {asleep['pit_per_s'] / 1e6:.1f} M (nominal) | "
+        f"{asleep['rtf']:.2f} | {asleep['rebuilds_per_substep']:.2f} |",
+        "",
+        "Stages, all awake, ms per substep: " + ", ".join(f"{k} {v:.2f}" for k, v in stages.items())
+        + " (rebuild forced every substep here).",
+    ]
+    if args.episode:
+        wall, line = episode_wall_s()
+        lines += ["", f"Default letter episode (`python -m sandsim +task=letter planner=ours backend=sim`): "
+                      f"{wall:.0f} s wall. `{line}`"]
+    lines.append(f"Load average after: {os.getloadavg()[0]:.2f}.")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

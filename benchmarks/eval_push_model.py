@@ -68,9 +68,10 @@ def run_one(task: str, init: str, planner: str, seed: int, sweeps: int | None, e
                                     "initial_emd_mm", "final_emd_mm", "final_iou", "emd_ratio", "wall_s")}
 
 
-def evaluate(scenario: str, planner: str, seeds: int, extra: list[str]) -> dict:
+def evaluate(scenario: str, planner: str, seeds: int, extra: list[str], first_seed: int = 0) -> dict:
     task, init, sweeps, task_over = SCENARIOS[scenario]
-    runs = [run_one(task, init, planner, s, sweeps, task_over + extra) for s in range(seeds)]
+    runs = [run_one(task, init, planner, s, sweeps, task_over + extra)
+            for s in range(first_seed, first_seed + seeds)]
     ratio = np.array([r["emd_ratio"] for r in runs])
     return {
         "scenario": scenario, "planner": planner, "overrides": extra, "sweeps": runs[0]["sweeps"],
@@ -104,7 +105,8 @@ def machine() -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default 10)")
+    ap.add_argument("--seeds", type=int, default=10, help="number of seeds (default 10)")
+    ap.add_argument("--first-seed", type=int, default=0, help="first seed (default 0; e.g. 10 for held-out seeds)")
     ap.add_argument("--only", nargs="*", choices=sorted(SCENARIOS), help="scenarios to run (default all)")
     ap.add_argument("--planners", nargs="*", default=list(PLANNERS), choices=PLANNERS)
     ap.add_argument("--no-alpha", action="store_true", help="skip the alpha_minus study")
@@ -113,15 +115,17 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error("--seeds must be at least 1")
+    if args.first_seed < 0:
+        ap.error("--first-seed must be non-negative")
     scenarios = args.only or list(SCENARIOS)
     t0 = time.perf_counter()
     results = []
-    print(f"# push-model world, seeds 0..{args.seeds - 1}; machine: {machine()}")
+    print(f"# push-model world, seeds {args.first_seed}..{args.first_seed + args.seeds - 1}; machine: {machine()}")
     print(HEADER)
     for sc in scenarios:
         for p in args.planners:
             extra = list(args.planner_set) if p == "ours" else []
-            res = evaluate(sc, p, args.seeds, extra)
+            res = evaluate(sc, p, args.seeds, extra, args.first_seed)
             results.append(res)
             label = p if not extra else f"{p} ({' '.join(extra)})"
             print(row(res, label), flush=True)
@@ -130,7 +134,7 @@ def main(argv=None) -> int:
         for sc in scenarios:
             for am in ALPHA_MINUS:
                 extra = [*args.planner_set, f"planner.alpha_minus={am:g}"]
-                res = evaluate(sc, "ours", args.seeds, extra)
+                res = evaluate(sc, "ours", args.seeds, extra, args.first_seed)
                 results.append(res)
                 print(row(res, f"ours alpha_minus={am:g}"), flush=True)
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")

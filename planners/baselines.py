@@ -36,7 +36,8 @@ class MaxOTPlanner(Planner):
         # strongest edge whose clamped sweep still has a length.
         order = nontrivial[np.argsort(-plan.mass[nontrivial], kind="stable")]
         if self.workspace_m is not None:
-            starts, ends = self.clip_points(plan.src_xy_m[order], current), self.clip_points(plan.tgt_xy_m[order], current)
+            starts = self.clip_points(plan.src_xy_m[order], current)
+            ends = self.clip_points(plan.tgt_xy_m[order], current)
             ok = np.flatnonzero(np.linalg.norm(ends - starts, axis=1) > LENGTH_TOL_M)
             if ok.size == 0:
                 raise NoReachableSweep(f"max_ot: no transport edge lies in the workspace {self.workspace_m}")

@@ -69,8 +69,8 @@ class OursPlanner(Planner):
             so the blade lands behind the sampled cell's material instead of on its centre; the score
             does not see this shift.
         back_offsets_m: distances (metres, >= 0) by which every candidate's start is also moved back
-            along its edge, each giving a further scored candidate; starts stop at the workspace
-            boundary. ``(0,)`` (default) is the paper's candidate set.
+            along its edge, each giving a scored candidate; starts stop at the workspace boundary.
+            ``(0,)`` (default) is the paper's candidate set; keep 0 in the list to keep its candidates.
     """
 
     name = "ours"
@@ -101,7 +101,8 @@ class OursPlanner(Planner):
         try:
             backs = np.unique(np.asarray([float(b) for b in back_offsets_m], dtype=float))
         except (TypeError, ValueError):
-            raise ValueError(f"planner.back_offsets_m must be a list of distances in metres, got {back_offsets_m!r}") from None
+            raise ValueError(f"planner.back_offsets_m must be a list of distances in metres, "
+                             f"got {back_offsets_m!r}") from None
         if backs.size == 0 or not np.all(np.isfinite(backs)) or np.any(backs < 0):
             raise ValueError(f"planner.back_offsets_m must be a non-empty list of non-negative metres, "
                              f"got {back_offsets_m!r}")

@@ -62,8 +62,9 @@ def maps(n_cells: int, seed: int = 0):
 
 
 def interleaved_ms(fns: dict, repeats: int) -> dict:
-    """Median wall and CPU (thread) milliseconds of each callable, run in turn ``repeats`` times so
-    that the load of a shared machine hits them alike."""
+    """Median wall, median CPU (thread) and minimum CPU milliseconds of each callable, run in turn
+    ``repeats`` times so that the load of a shared machine hits them alike (the minimum is the least
+    disturbed by other processes)."""
     for fn in fns.values():
         fn()  # warm-up (imports, caches)
     wall = {k: [] for k in fns}
@@ -74,7 +75,8 @@ def interleaved_ms(fns: dict, repeats: int) -> dict:
             fn()
             wall[k].append(time.perf_counter() - t0)
             cpu[k].append(time.thread_time() - c0)
-    return {k: (1000.0 * float(np.median(wall[k])), 1000.0 * float(np.median(cpu[k]))) for k in fns}
+    return {k: (1000.0 * float(np.median(wall[k])), 1000.0 * float(np.median(cpu[k])), 1000.0 * float(np.min(cpu[k])))
+            for k in fns}
 
 
 def bare_emd(cur, tgt):
@@ -123,8 +125,8 @@ def main(argv=None) -> int:
     if args.set:
         configs[f"OURS step ({' '.join(args.set)})"] = parse_set(args.set)
     print(f"# machine: {platform.machine()}, {os.cpu_count()} cores; before: {uptime()}")
-    print("| grid | maps | N_S x N_T | what | median wall ms | median CPU ms | CPU / ot.emd CPU |\n"
-          "|---|---|---|---|---|---|---|")
+    print("| grid | maps | N_S x N_T | what | median wall ms | median CPU ms | min CPU ms | "
+          "median CPU / ot.emd | min CPU / ot.emd |\n|---|---|---|---|---|---|---|---|---|")
     for n in args.sizes:
         for name, (cur, tgt) in maps(n).items():
             emd_only, emd_cost, dims = bare_emd(cur, tgt)
@@ -134,10 +136,10 @@ def main(argv=None) -> int:
                 planner = OursPlanner(**kw)
                 fns[label] = (lambda pl: (lambda: pl(cur, tgt, np.random.default_rng(0))))(planner)
             res = interleaved_ms(fns, reps)
-            ref = res["ot.emd"][1]
-            for what, (wall, cpu) in res.items():
+            ref, ref_min = res["ot.emd"][1], res["ot.emd"][2]
+            for what, (wall, cpu, cpu_min) in res.items():
                 print(f"| {n}x{n} | {name} | {dims[0]} x {dims[1]} | {what} | {wall:.1f} | {cpu:.1f} | "
-                      f"{cpu / ref:.2f} |", flush=True)
+                      f"{cpu_min:.1f} | {cpu / ref:.2f} | {cpu_min / ref_min:.2f} |", flush=True)
     print(f"# after: {uptime()}")
     return 0
 

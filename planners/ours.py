@@ -160,7 +160,13 @@ class OursPlanner(Planner):
             if not keep.any():
                 raise NoReachableSweep(f"ours: no candidate sweep lies in the workspace {self.workspace_m}")
             starts, ends = starts[keep], ends[keep]
-        scores = score_sweeps(starts, ends, self.width_m, plan.src_xy_m, plan.tgt_xy_m, plan.mass,
+        # Only edges whose source lies in some candidate's patch contribute to g(T, a): drop those
+        # outside the candidates' bounding box (grown by half a blade) before the C x E scoring.
+        pad = self.width_m / 2 + 1e-6
+        lo = np.minimum(starts.min(axis=0), ends.min(axis=0)) - pad
+        hi = np.maximum(starts.max(axis=0), ends.max(axis=0)) + pad
+        near = np.all((plan.src_xy_m >= lo) & (plan.src_xy_m <= hi), axis=1)
+        scores = score_sweeps(starts, ends, self.width_m, plan.src_xy_m[near], plan.tgt_xy_m[near], plan.mass[near],
                               self.alpha_plus, self.alpha_minus)
         best = int(np.argmax(scores))
         start, end = starts[best], ends[best]

@@ -151,6 +151,11 @@ def test_ours_returns_its_best_candidate(pair, rng):
     np.testing.assert_allclose(sweep.start_m, info["candidate_starts_m"][best])
     np.testing.assert_allclose(sweep.end_m, info["candidate_ends_m"][best])
     assert sweep.meta["score"] == pytest.approx(info["scores"].max())
+    # The planner scores only edges near the candidates; that must not change any score.
+    plan = info["plan"]
+    full = score_sweeps(info["candidate_starts_m"], info["candidate_ends_m"], 0.07, plan.src_xy_m, plan.tgt_xy_m,
+                        plan.mass, planner.alpha_plus, planner.alpha_minus)
+    np.testing.assert_allclose(info["scores"], full, rtol=1e-12, atol=1e-15)
 
 
 def test_ours_candidates_follow_the_paper(pair, rng):

@@ -2,7 +2,7 @@
 defaults:
   - init: blob1
   - planner: ours
-  - backend: push_model
+  - backend: sim
   - material: sand
   - _self_
 

@@ -21,11 +21,13 @@ set from Python, an array costs nothing), in blocks of 16: ``prm[0:16]`` (M) mat
 speed limit (m/s; infinite except for gentle preparation of packings).
 
 * ``M`` material: 0 r, 1 d = 2r, 2 shock-propagation k (per diameter of height), 3 mu_s, 4 mu_k,
-  5/6 ground mu_s/mu_k, 7/8 tool mu_s/mu_k, 9/10 wall mu_s/mu_k;
+  5/6 ground mu_s/mu_k, 7/8 tool mu_s/mu_k, 9/10 wall mu_s/mu_k, 11 overlap tolerance (in d) of
+  the deep-overlap pass;
 * ``S`` shapes: 0-3 wall box x0, x1, y0, y1, 4 walls on, 5 tool on, 6-10 tool pose now (bottom
   edge centre x, y, z, cos yaw, sin yaw), 11-15 tool pose at the start of the substep;
 * ``T`` more shapes: 0 tool half thickness, 1 tool half width, 2 tool height, 3 cylinder on,
-  4/5 cylinder centre, 6 cylinder radius, 7 cylinder bottom z, 8 tool wake distance (m).
+  4/5 cylinder centre, 6 cylinder radius, 7 cylinder bottom z, 8 tool wake distance (m), 9 the
+  most the tool pushes a grain per iteration (m).
 """
 
 
@@ -34,8 +36,8 @@ import taichi as ti
 
 __all__ = ["MAX_NEIGHBOURS", "N_SHAPES"]
 
-#: Neighbour slots per particle; a dense random packing has about 9-12 particles within 1.25 d.
-MAX_NEIGHBOURS = 24
+#: Neighbour slots per particle; a dense random packing has about 16 particles within 1.5 d.
+MAX_NEIGHBOURS = 32
 #: Shape contact slots per particle: ground, wall, tool, cylinder.
 N_SHAPES = 4
 #: Particles per serial block in reducing kernels: float atomics cost ~70 ns each on the CPU
@@ -297,8 +299,11 @@ def _solve_contacts(p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb
                     lam[i, s] = lam[i, s] + c
             pen, nrm = _tool_contact(pi, r, prm, 1)
             if pen > 0.0:
-                pi += pen * nrm
-                lams[i, 2] = lams[i, 2] + pen
+                # a blade moving by delta pushes a grain by about delta per substep; the cap keeps
+                # the edge of a descending blade from flicking grains sideways at metres per second
+                push = ti.min(pen, prm[32 + 9])
+                pi += push * nrm
+                lams[i, 2] = lams[i, 2] + push
             pi = _static_shapes(pi, r, prm, lams, i, 1)
             p[i] = pi
 
@@ -379,6 +384,38 @@ def _friction_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: t
 def friction(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, flag: IA, n: ti.i32, prm: FA,
              sleep_steps: ti.i32):
     _friction_pass(x, p, cnt, nb, nnb, wsh, lam, lams, flag, n, prm, sleep_steps)
+
+
+@ti.func
+def _deep_overlap_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
+                       wsh: ti.template(), lams: ti.template(), n: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
+    """After friction, remove only the part of an overlap beyond ``prm[11] * d`` (1 % of d).
+
+    Static friction against the table resists the horizontal separation of two bottom-layer
+    grains, so a rare pair stayed 2-3 % overlapped and went to sleep that way; this pass bounds
+    such pairs without touching ordinary contacts (a full frictionless pass after the friction
+    pass made piles creep at 18-25 degrees in an earlier prototype). The shift goes to x and x*
+    alike, so it adds no velocity (a velocity kick here kept single grains jittering)."""
+    r, d = prm[0], prm[1]
+    tol = prm[11] * d
+    for i in range(n):
+        if cnt[i] < sleep_steps:
+            pi = p[i]
+            moved = 0
+            for s in range(nnb[i]):
+                dv = pi - p[nb[i, s]]
+                d2 = dv.dot(dv)
+                if d2 < (d - tol) * (d - tol):
+                    dist = ti.sqrt(d2)
+                    nrm = vec3(0.0, 0.0, 1.0)
+                    if dist > 1e-9:
+                        nrm = dv / dist
+                    pi += wsh[i, s] * (d - tol - dist) * nrm
+                    moved = 1
+            if moved == 1:
+                pi = _static_shapes(pi, r, prm, lams, i, 0)
+                x[i] = x[i] + pi - p[i]  # as in pre-stabilisation: a positional fix, no velocity
+                p[i] = pi
 
 
 @ti.func
@@ -597,4 +634,5 @@ def solve_substep(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, nb: IA2, nnb: IA, ws
     for _ in ti.static(range(iters)):
         _solve_contacts(p, cnt, nb, nnb, wsh, lam, lams, n, prm, sleep_steps)
     _friction_pass(x, p, cnt, nb, nnb, wsh, lam, lams, flag, n, prm, sleep_steps)
+    _deep_overlap_pass(x, p, cnt, nb, nnb, wsh, lams, n, prm, sleep_steps)
     _update(x, p, v, xb, cnt, flag, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)

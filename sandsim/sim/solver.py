@@ -61,6 +61,7 @@ class SolverParams:
         gravity_mps2: gravitational acceleration (along -z).
         max_correction_radii: the time-step check: ``max(speed cap, free-fall speed) * dt`` must
             stay below this many radii (see :meth:`GranularSolver.check_time_step`).
+        overlap_tolerance_d: overlaps beyond this fraction of d are removed after friction.
         sleeping: enable sleeping.
     """
 
@@ -76,6 +77,7 @@ class SolverParams:
     tool_wake_m: float = 0.02
     gravity_mps2: float = 9.81
     max_correction_radii: float = 1.0
+    overlap_tolerance_d: float = 0.01
     sleeping: bool = True
 
     @property
@@ -185,7 +187,7 @@ class GranularSolver:
         m = self.material
         return np.array([m.radius_m, 2 * m.radius_m, m.shock_k, m.mu_static, m.mu_kinetic, m.ground_mu_static,
                          m.ground_mu_kinetic, m.tool_mu_static, m.tool_mu_kinetic, m.wall_mu_static,
-                         m.wall_mu_kinetic, 0, 0, 0, 0, 0], dtype=np.float32)
+                         m.wall_mu_kinetic, self.params.overlap_tolerance_d, 0, 0, 0, 0], dtype=np.float32)
 
     def _update_shape_vectors(self) -> None:
         x0, x1, y0, y1, _ = self.bounds_m
@@ -221,6 +223,8 @@ class GranularSolver:
         self._S[6:11] = (x, y, z, math.cos(yaw), math.sin(yaw))
         self._S[11:16] = (px, py, pz, math.cos(pyaw), math.sin(pyaw))
         self._T[0:3] = (half_thickness_m, half_width_m, height_m)
+        step = math.dist((x, y, z), (px, py, pz)) + abs(yaw - pyaw) * half_width_m
+        self._T[9] = (step + 0.2 * self.material.radius_m) / max(1, int(self.params.iterations))
 
     def set_cylinder(self, centre_m=None, radius_m=0.0, bottom_z_m=0.0):
         """A vertical tube (for lifted-cylinder piles) holding particles above ``bottom_z_m``."""

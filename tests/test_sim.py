@@ -1,0 +1,203 @@
+"""The simulator's building blocks: materials, configuration checks, spawning, free fall, the
+spatula path, the depth camera through sandsim.sensing, blow-ups, and backend=sim end to end."""
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from scipy.spatial import cKDTree
+
+from planners.heightmap import Grid, Sweep
+from sandsim.episode import ConfigError, build, run
+from sandsim.inits import InitialDistribution
+from sandsim.world import WorldError
+
+ROOT = Path(__file__).resolve().parent.parent
+CONF = str(ROOT / "conf")
+
+
+def _cfg(*overrides):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose(config_name="config", overrides=["backend=sim", "progress=false", *overrides])
+
+
+# --- materials and configuration -------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["sand", "gravel", "grit", "wood_chips"])
+def test_material_files_document_themselves(name):
+    from sandsim.sim import load_material
+
+    m = load_material(name)
+    assert m.name == name
+    assert 0 < m.radius_m < 0.01 and m.density_kg_m3 > 0
+    lo, hi = m.repose_deg
+    assert 0 < lo < hi < 90 and m.repose_source
+    text = (ROOT / "conf" / "material" / f"{name}.yaml").read_text()
+    for key in ("radius_m", "density_kg_m3", "mu_static", "repose_deg", "repose_source"):
+        assert key in text
+
+
+def test_sand_is_the_default_material_and_dry_sand_range():
+    from sandsim.sim import load_material
+
+    cfg = _cfg("+task=gather")
+    assert cfg.material.name == "sand"
+    assert load_material("sand").repose_deg == (30.0, 35.0)
+
+
+def test_unknown_material_rejected_with_options():
+    from sandsim.sim import load_material
+
+    with pytest.raises(ValueError, match="valid: .*gravel.*sand"):
+        load_material("quicksand")
+    r = subprocess.run([sys.executable, "-m", "sandsim", "+task=gather", "material=quicksand"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0
+    assert "quicksand" in r.stderr and "sand" in r.stderr and "gravel" in r.stderr  # Hydra lists the options
+
+
+def test_particles_larger_than_a_cell_rejected():
+    cfg = _cfg("+task=gather", "workspace.resolution_m=0.004")
+    with pytest.raises(ConfigError, match="larger than a 4.0 mm height-map cell"):
+        build(cfg)
+
+
+def test_too_many_particles_rejected():
+    cfg = _cfg("+task=gather", "volume_m3=0.2")
+    with pytest.raises(ConfigError, match="more than fit"):
+        build(cfg)
+
+
+def test_time_step_too_large_rejected():
+    cfg = _cfg("+task=gather", "backend.solver.substep_hz=100")
+    with pytest.raises(ConfigError, match="time step .* too large .* substep_hz >= 400"):
+        build(cfg)
+
+
+def test_bad_arch_rejected():
+    cfg = _cfg("+task=gather", "backend.arch=tpu")
+    with pytest.raises(ConfigError, match="valid: cpu, cuda, vulkan, auto"):
+        build(cfg)
+
+
+def test_taichi_not_initialised_at_import():
+    code = ("import sandsim.sim, sandsim.backends.sim, sandsim.sim.kernels, sandsim.sim.scene; "
+            "from sandsim.sim.runtime import current_arch; import taichi as ti; "
+            "assert current_arch() is None and not ti.lang.impl.get_runtime().prog, 'initialised'")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+# --- spawning, free fall, blow-ups -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["blob1", "blob4", "uniform", "gaussian"])
+def test_spawn_without_overlap_and_count(name):
+    from sandsim.sim.spawn import spawn_from_profile
+
+    init = InitialDistribution(name, seed=2)
+    pos = spawn_from_profile(init, 5000, 0.0025, (0, 0.5, 0, 0.5), np.random.default_rng(0))
+    assert pos.shape == (5000, 3)
+    nearest = cKDTree(pos).query(pos, 2)[0][:, 1]
+    assert nearest.min() > 0.005  # no two centres closer than a diameter
+    assert pos[:, 2].min() >= 0.0025 and pos[:, :2].min() > 0.0025 and pos[:, :2].max() < 0.4975
+
+
+def test_free_fall_follows_gravity():
+    from sandsim.validate import free_fall_check
+
+    c = free_fall_check("sand", drop_m=0.2)
+    assert c.passed, c.row()
+    assert c.measured < 0.002
+
+
+def test_blow_up_raises_world_error(grid):
+    from sandsim.backends.sim import SimWorld
+
+    world = SimWorld(grid, 2e-5)
+    world.reset(InitialDistribution("blob1", seed=0))
+    # a grain shot upwards at 50 m/s leaves the 0.6 m domain: a blow-up, not a silent loss
+    x = world.scene.positions()
+    v = np.zeros_like(x)
+    v[0, 2] = 50.0
+    world.scene.place_particles(x, v)
+    with pytest.raises(WorldError, match="left the domain"):
+        world.execute(Sweep(np.array([0.1, 0.1]), np.array([0.2, 0.1])))
+
+
+# --- the spatula, the camera, backend=sim ----------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def small_pile():
+    """A settled 0.2-litre pile in the middle of the workspace (shared by the tests below)."""
+    from sandsim.sim import Scene
+
+    scene = Scene("sand")
+    scene.spawn(InitialDistribution("blob1", seed=1, pile_radius_m=0.06, jitter_m=0.0), 2e-4,
+                np.random.default_rng(3))
+    return scene
+
+
+def test_sweep_path_lowers_moves_lifts():
+    from sandsim.sim.scene import SpatulaParams, sweep_tool_path
+
+    sp = SpatulaParams(speed_mps=0.2, vertical_speed_mps=0.5, clearance_m=0.001, lift_height_m=0.01)
+    t, pos, yaw = sweep_tool_path(Sweep(np.array([0.1, 0.2]), np.array([0.3, 0.2])), sp, top_z_m=0.04)
+    assert np.allclose(pos[0], [0.1, 0.2, 0.05]) and np.allclose(pos[1], [0.1, 0.2, 0.001])
+    assert np.allclose(pos[2], [0.3, 0.2, 0.001]) and np.allclose(pos[3], [0.3, 0.2, 0.05])
+    assert t[2] - t[1] == pytest.approx(0.2 / 0.2) and t[1] == pytest.approx(0.049 / 0.5)
+    assert np.allclose(yaw, 0.0)
+
+
+def test_tool_path_far_from_material_changes_nothing(small_pile):
+    before = small_pile.positions()
+    t = np.array([0.0, 0.3])
+    pos = np.array([[0.05, 0.05, 0.001], [0.05, 0.45, 0.001]])  # along the empty left edge
+    info = small_pile.execute_tool_path(t, pos, np.full(2, math.pi / 2))
+    after = small_pile.positions()
+    assert info["n_particles"] == len(before) == len(after)
+    assert np.abs(np.sort(after, axis=0) - np.sort(before, axis=0)).max() < 1e-4
+
+
+def test_camera_heightmap_matches_particle_surface(small_pile):
+    hm = small_pile.heightmap()
+    assert hm.grid == small_pile.grid
+    top = small_pile.surface_heights()  # per-cell highest particle top
+    d = small_pile.material.diameter_m
+    # the camera sees the mean surface of a cell: below its highest grain, by less than the rise
+    # of a steep flank over half a cell plus a grain
+    assert np.all(hm.heights_m <= top + 0.002)
+    assert hm.heights_m.max() > top.max() - (d + 0.5 * small_pile.grid.resolution_m)
+    # no flip or offset: the sensed centroid sits over the particles' centroid
+    w = hm.heights_m.ravel()
+    centroid = (hm.centres_m() * w[:, None]).sum(0) / w.sum()
+    assert np.allclose(centroid, small_pile.positions()[:, :2].mean(0), atol=0.005)
+    # bulk volume seen by the camera vs the particles' solid volume / packing fraction
+    m = small_pile.material
+    bulk = small_pile.n * m.particle_volume_m3 / m.packing_fraction
+    assert hm.volume_m3 == pytest.approx(bulk, rel=0.25)
+    depth = small_pile.depth_image()
+    assert depth.shape == small_pile.camera.shape
+    assert small_pile.camera.pixel_m < small_pile.grid.resolution_m / 4  # finer than the map
+
+
+def test_sim_backend_episode_runs(tmp_path):
+    cfg = _cfg("+task=gather", "init=blob1", "sweeps=2", "volume_m3=3e-4", "seed=1")
+    summary = run(cfg, tmp_path)
+    assert summary["backend"] == "sim" and summary["material"] == "sand"
+    assert summary["sweeps_done"] == 2 and summary["lost_volume_m3"] == 0.0
+    steps = (tmp_path / "steps.jsonl").read_text().splitlines()
+    assert len(steps) == 2 and '"n_particles"' in steps[0]
+
+
+def test_default_backend_is_sim():
+    cfg = _cfg("+task=gather")
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        plain = compose(config_name="config", overrides=["+task=gather"])
+    assert plain.backend._target_ == cfg.backend._target_ == "sandsim.backends.sim.SimWorld"

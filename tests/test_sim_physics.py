@@ -1,0 +1,73 @@
+"""Physical validation of the simulator (the same checks as ``python -m sandsim.validate``).
+
+Settled piles are built once per module and shared; the long ones are marked slow (they still
+run in CI)."""
+
+import numpy as np
+import pytest
+
+from sandsim import validate as V
+
+
+@pytest.fixture(scope="module")
+def sand_pile():
+    return V.lifted_cylinder_pile("sand", seed=0)
+
+
+@pytest.fixture(scope="module")
+def sand_pile_checks(sand_pile):
+    return {c.name: c for c in V.pile_checks(sand_pile)}
+
+
+def _check(checks, prefix):
+    hits = [c for name, c in checks.items() if name.startswith(prefix)]
+    assert len(hits) == 1, f"no single check named {prefix!r}: {list(checks)}"
+    return hits[0]
+
+
+@pytest.mark.parametrize("prefix", ["particle count conserved", "non-finite positions", "max overlap",
+                                    "resting pile max speed", "resting height map change"])
+def test_settled_pile_invariants(sand_pile_checks, prefix):
+    c = _check(sand_pile_checks, prefix)
+    assert c.passed, c.row()
+
+
+def test_sand_angle_of_repose_in_dry_sand_range(sand_pile_checks):
+    c = _check(sand_pile_checks, "angle of repose, sand")
+    assert 30.0 <= c.measured <= 35.0, c.row()
+
+
+def test_pile_is_a_cone_not_a_column(sand_pile):
+    """The lifted tube's material spread out: the deposit is wider than the tube and lower than
+    the filled tube (a frozen column would pass the angle fit with nonsense)."""
+    x = sand_pile.positions()
+    rho = np.hypot(x[:, 0] - 0.25, x[:, 1] - 0.25)
+    assert np.quantile(rho, 0.95) > 0.06  # the tube had 0.04 m radius
+    assert x[:, 2].max() < 0.07
+
+
+@pytest.mark.slow
+def test_materials_in_range_and_gravel_flatter_than_grit():
+    angles = {}
+    for name in ("gravel", "grit", "wood_chips"):
+        pile = V.lifted_cylinder_pile(name, seed=0)
+        rows = {c.name: c for c in V.pile_checks(pile, rest_s=0.25)}
+        c = _check(rows, "angle of repose")
+        angles[name] = c.measured
+        assert c.passed, c.row()
+        assert _check(rows, "max overlap").passed
+    assert angles["gravel"] < angles["grit"]
+
+
+def test_sweep_moves_material_along_and_conserves_volume():
+    checks = V.sweep_checks("sand", seed=0)
+    for c in checks:
+        assert c.passed, c.row()
+
+
+@pytest.mark.slow
+def test_column_collapse_runout_law():
+    """Lube et al. 2004 / Lajeunesse et al. 2004: (R_inf - R0) / R0 = 1.6 a^0.5 for a > 1.7."""
+    checks = V.collapse_checks("sand")
+    for c in checks:
+        assert c.passed, (c.row(), c.detail)

@@ -11,7 +11,9 @@ Usage::
 
     .venv/bin/python benchmarks/eval_push_model.py                   # all tables, 10 seeds
     .venv/bin/python benchmarks/eval_push_model.py --seeds 3 --only gather_uniform
-    .venv/bin/python benchmarks/eval_push_model.py --planner-set planner.start_offset_m=0.02
+    .venv/bin/python benchmarks/eval_push_model.py --planners ours --planner-set planner.ot_mode=excess
+        planner.delta_min_m=0.03 'planner.back_offsets_m=[0,0.04,0.08,0.16,0.32]'   # (one line)
+    .venv/bin/python benchmarks/eval_push_model.py --first-seed 10 --no-alpha      # held-out seeds 10..19
 
 ``--planner-set`` adds Hydra overrides to every OURS run (e.g. to compare an option against the
 paper's defaults). Prints Markdown tables; ``--json PATH`` also writes the per-episode results.

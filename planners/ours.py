@@ -65,9 +65,6 @@ class OursPlanner(Planner):
         delta_refine_m: spacing of the interpolated sweep ends, metres.
         delta_min_m: shortest sweep considered, metres (``None``: one cell).
         solver, ot_mode: see :func:`planners.ot.transport_plan`.
-        start_offset_m: shift the chosen sweep's start this far back after scoring (0 in the paper),
-            so the blade lands behind the sampled cell's material instead of on its centre; the score
-            does not see this shift.
         back_offsets_m: distances (metres, >= 0) by which every candidate's start is also moved back
             along its edge, each giving a scored candidate; starts stop at the workspace boundary.
             ``(0,)`` (default) is the paper's candidate set; keep 0 in the list to keep its candidates.
@@ -77,7 +74,7 @@ class OursPlanner(Planner):
 
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = "pot",
-                 ot_mode: str = "full", start_offset_m: float = 0.0, back_offsets_m=(0.0,), **kw):
+                 ot_mode: str = "full", back_offsets_m=(0.0,), **kw):
         super().__init__(**kw)
         if alpha_plus < 0 or alpha_minus < 0:
             raise ValueError("planner.alpha_plus and planner.alpha_minus must be non-negative")
@@ -87,8 +84,6 @@ class OursPlanner(Planner):
             raise ValueError(f"planner.delta_refine_m must be a positive step in metres, got {delta_refine_m!r}")
         if delta_min_m is not None and delta_min_m < 0:
             raise ValueError(f"planner.delta_min_m must be non-negative metres, got {delta_min_m!r}")
-        if start_offset_m < 0:
-            raise ValueError(f"planner.start_offset_m must be non-negative metres, got {start_offset_m!r}")
         self.alpha_plus = float(alpha_plus)
         self.alpha_minus = float(alpha_minus)
         self.n_samples = int(n_samples)
@@ -97,7 +92,6 @@ class OursPlanner(Planner):
         self.solver = solver
         self.ot_mode = ot_mode
         check_solver(solver, ot_mode)
-        self.start_offset_m = float(start_offset_m)
         try:
             backs = np.unique(np.asarray([float(b) for b in back_offsets_m], dtype=float))
         except (TypeError, ValueError):
@@ -170,9 +164,6 @@ class OursPlanner(Planner):
                               self.alpha_plus, self.alpha_minus)
         best = int(np.argmax(scores))
         start, end = starts[best], ends[best]
-        if self.start_offset_m > 0:
-            u = (end - start) / np.linalg.norm(end - start)
-            start = start - self.start_offset_m * u
         self.last_info = {"plan": plan, "candidate_starts_m": starts, "candidate_ends_m": ends,
                           "scores": scores, "best": best}
         return Sweep(start, end, self.width_m, meta={"score": float(scores[best]), "n_candidates": int(scores.size)})

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from planners.base import Planner, TargetReached
+from planners.base import Planner, PlannerError, TargetReached
 from planners.heightmap import Grid, HeightMap, Sweep
 from planners.metrics import DEFAULT_IOU_THRESHOLD_M, emd_mm, iou
 from sandsim.inits import InitialDistribution
@@ -221,8 +221,9 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
                 t0 = time.perf_counter()
                 try:
                     sweep = ep.planner(current, target, rng_plan)
-                except TargetReached as exc:
-                    status = "target_reached"
+                except PlannerError as exc:  # TargetReached, or no reachable sweep left
+                    status = "target_reached" if isinstance(exc, TargetReached) else "planner_stopped"
+                    summary["stop_reason"] = str(exc)
                     log.info("stopping early at step %d: %s", step, exc)
                     break
                 plan_ms = 1000.0 * (time.perf_counter() - t0)

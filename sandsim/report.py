@@ -43,8 +43,8 @@ from sandsim.orchestration import comparable_config, config_differences
 __all__ = ["ReportError", "RunRecord", "collect_runs", "check_consistent", "build_tables", "write_report",
            "main", "PLANNER_LABELS"]
 
-PLANNER_LABELS = {"ours": "OURS", "max_ot": "MAX-OT", "diff_map": "DIFF-MAP"}
-PLANNER_COLOURS = {"ours": "tab:green", "max_ot": "tab:red", "diff_map": "tab:blue"}
+PLANNER_LABELS = {"ours": "OURS", "max_ot": "MAX-OT", "diff_map": "DIFF-MAP", "ours_paper": "OURS (paper)"}
+PLANNER_COLOURS = {"ours": "tab:green", "max_ot": "tab:red", "diff_map": "tab:blue", "ours_paper": "tab:olive"}
 INIT_LABELS = {"blob1": "1-blob", "blob2": "2-blobs", "blob4": "4-blobs", "gaussian": "Gaussian", "uniform": "Uniform"}
 INIT_ORDER = ["blob1", "blob2", "blob4", "gaussian", "uniform"]
 QUANTILES = (50.0, 5.0, 95.0)

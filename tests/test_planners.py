@@ -44,9 +44,13 @@ def test_yaml_builds_the_planner(name):
 
 
 def test_ours_yaml_has_the_paper_defaults():
-    p = from_yaml("ours")
-    assert (p.alpha_plus, p.alpha_minus, p.n_samples, p.delta_refine_m) == (1.0, 100.0, 10, 0.02)
-    assert p.back_offsets_m == (0.0,) and p.start_offset_m == 0.0 and p.ot_mode == "full"
+    for name in ("ours", "ours_paper"):
+        p = from_yaml(name)
+        assert (p.alpha_plus, p.alpha_minus, p.n_samples, p.delta_refine_m) == (1.0, 100.0, 10, 0.02)
+    paper = from_yaml("ours_paper")
+    assert paper.back_offsets_m == (0.0,) and paper.ot_mode == "full" and paper.delta_min_m is None
+    ours = from_yaml("ours")  # the shipped extensions, measured in benchmarks/RESULTS.md
+    assert 0.0 in ours.back_offsets_m and ours.ot_mode == "excess" and ours.delta_min_m == 0.03
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -276,9 +280,10 @@ def test_ours_closes_in_on_a_gather_target(pair, rng):
     assert emd_mm(cur, tgt) < 0.5 * e0
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ["ours_paper", "max_ot", "diff_map"])
 def test_material_out_of_reach_is_reported(name, grid, rng):
-    """Material and target both beyond the reachable workspace on one row: every sweep clamps to a point."""
+    """Material and target both beyond the reachable workspace on one row: every sweep clamps to a point.
+    (With back-offsets, planner=ours can still start inside the workspace, so it is not asked here.)"""
     from planners import NoReachableSweep
 
     a, b = np.zeros(grid.shape), np.zeros(grid.shape)

@@ -1,13 +1,16 @@
-# OURS: the paper's OT next-best-sweep planner (Sec. III-E); paper defaults (Sec. IV-C).
+# OURS: the paper's OT next-best-sweep planner (Sec. III-E) with the paper's alpha_plus, alpha_minus,
+# L and delta_refine (Sec. IV-C), plus three measured extensions (benchmarks/RESULTS.md, "Planners"):
+# candidates also start further back along each sampled edge, sweeps are at least 3 cm long, and the
+# transport map is solved between the excess and lack maps (same W1). planner=ours_paper is the paper
+# verbatim.
 _target_: planners.OursPlanner
 name: ours
 alpha_plus: 1.0        # weight of forward agreement max(n_fw . t_edge, 0)
 alpha_minus: 100.0     # weight of the overshoot penalty min(n_fw . t_error, 0)
 n_samples: 10          # L, edges sampled from T
 delta_refine_m: 0.02   # spacing of interpolated sweep ends, m
-delta_min_m: null      # shortest sweep, m (null: one cell)
+delta_min_m: 0.03      # shortest sweep, m (null: one cell; the paper leaves it open)
 width_m: 0.07          # spatula width, m
 solver: pot            # pot (network simplex) | highs | clarabel
-ot_mode: full          # full (the paper) | excess (same cost, smaller problem)
-start_offset_m: 0.0    # start this far behind the sampled cell (0 in the paper), m
-back_offsets_m: [0.0]  # also score candidates whose start is this far back along the edge, m ([0.0]: the paper)
+ot_mode: excess        # full (the paper) | excess (same cost, no zero-length 'stay' edges)
+back_offsets_m: [0.0, 0.04, 0.08, 0.16, 0.32]  # also start this far back along each edge, m ([0.0]: the paper)

@@ -70,7 +70,6 @@ def stage_breakdown(scene, steps: int = 100) -> dict:
     pr.sleeping = False
     s.wake_all()
     P = s.prm
-    r = s.material.radius_m
     dt = pr.dt_s
     big = 1 << 30
     acc = {"predict": 0.0, "rebuild": 0.0, "shares": 0.0, "prestabilise": 0.0, "solve": 0.0, "friction": 0.0, "update": 0.0}
@@ -84,15 +83,17 @@ def stage_breakdown(scene, steps: int = 100) -> dict:
         return res
 
     for _ in range(steps):
-        t("predict", lambda: K.predict(s.x, s.p, s.v, s.xb, s.cnt, s.nb, s.nnb, s.n, dt, pr.gravity_mps2, big, 2 * r, 1e30))
+        t("predict", lambda: K.predict(s.x, s.p, s.v, s.xb, s.cnt, s.bstamp, s.act, s.na, dt, pr.gravity_mps2, big,
+                                       s.build_id))
         t("rebuild", s.rebuild)
-        t("shares", lambda: K.contact_shares(s.x, s.cnt, s.nb, s.nnb, s.wsh, s.n, P, big))
-        t("prestabilise", lambda: K.prestabilise(s.x, s.p, s.cnt, s.nb, s.nnb, s.wsh, s.lams, s.n, P, big))
+        a = (s.act, s.na)
+        t("shares", lambda: K.contact_shares(s.x, s.cnt, s.nb, s.nnb, s.wsh, *a, P, big))
+        t("prestabilise", lambda: K.prestabilise(s.x, s.p, s.cnt, s.nb, s.nnb, s.wsh, s.lams, *a, 0, P, big))
         for _ in range(pr.iterations):
-            t("solve", lambda: K.solve_contacts(s.p, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, s.n, P, big))
-        t("friction", lambda: K.friction(s.x, s.p, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, s.flag, s.n, P, big))
-        t("update", lambda: K.update(s.x, s.p, s.v, s.xb, s.cnt, s.flag, s.n, dt, pr.speed_cap_mps, 1.0,
-                                     pr.sleep_speed_mps, big, P, s.out))
+            t("solve", lambda: K.solve_contacts(s.p, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, *a, 0, P, big))
+        t("friction", lambda: K.friction(s.x, s.p, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, s.flag, *a, 0, P, big))
+        t("update", lambda: K.update(s.x, s.p, s.v, s.xb, s.cnt, s.flag, s.nb, s.nnb, *a, s.n, dt, pr.speed_cap_mps,
+                                     1.0, pr.sleep_speed_mps, big, P, s.out))
     return {k: 1e3 * v / steps for k, v in acc.items()}
 
 

@@ -143,14 +143,7 @@ def column_collapse(material="sand", aspect: float = 3.0, radius_m: float = 0.04
     scene.place_particles(pos)
     s = scene.solver
     s.set_cylinder(c, radius_m, 0.0)
-    # pack densely without friction (a loose frictional packing stands as a column), then
-    # switch friction on and let it rest before the tube goes
-    s.set_friction_scale(0.0)
-    s.set_speed_limit(0.3)
     scene.settle(2.0, speed_mps=5e-3)
-    s.set_friction_scale(1.0)
-    s.set_speed_limit(None)
-    scene.step(0.1)
     x = scene.positions()
     H0 = float(np.quantile(x[:, 2], 0.99) + m.radius_m)
     s.set_cylinder(None)

@@ -13,6 +13,6 @@ tool_mu_static: 0.3
 tool_mu_kinetic: 0.25
 wall_mu_static: 0.3
 wall_mu_kinetic: 0.2
-shock_k: 2.5                # weaker shock propagation: rounded grains roll and settle flatter
+shock_k: 2.0                # weaker shock propagation: rounded grains roll and settle flatter
 repose_deg: [25.0, 32.0]    # physical angle of repose this file is calibrated to
 repose_source: "rounded gravel 25-32 deg (rounded, smooth grains rest flatter than angular ones): Al-Hashemi & Al-Amoudi 2018, A review on the angle of repose of granular materials, Powder Technology 330:397-417"

@@ -4,14 +4,14 @@ description: dry quartz sand, coarse-grained
 radius_m: 0.0025            # simulated particle radius r, m (real grains 0.1-1 mm)
 density_kg_m3: 2650         # quartz grain density
 packing_fraction: 0.6       # bulk solid fraction of loose-poured dry sand
-mu_static: 0.3              # particle-particle, Macklin et al. 2014 eqs. 23-24 (calibrated: lifted-cylinder pile)
-mu_kinetic: 0.25
+mu_static: 0.2              # particle-particle, Macklin et al. 2014 eqs. 23-24 (calibrated: lifted-cylinder pile)
+mu_kinetic: 0.15
 ground_mu_static: 0.5       # against the table
 ground_mu_kinetic: 0.4
 tool_mu_static: 0.4         # against the spatula (steel/plastic)
 tool_mu_kinetic: 0.3
 wall_mu_static: 0.3
 wall_mu_kinetic: 0.2
-shock_k: 3.0                # shock propagation, per particle diameter of height
+shock_k: 2.5                # shock propagation, per particle diameter of height (sets the slope with mu)
 repose_deg: [30.0, 35.0]    # physical angle of repose this file is calibrated to
 repose_source: "dry sand 30-35 deg: Al-Hashemi & Al-Amoudi 2018, A review on the angle of repose of granular materials, Powder Technology 330:397-417"

@@ -182,21 +182,17 @@ def _friction(rt: vec3, L: ti.f32, mu_s: ti.f32, mu_k: ti.f32, w: ti.f32) -> vec
 
 @ti.func
 def _predict(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.template(), cnt: ti.template(),
-             nb: ti.template(), nnb: ti.template(), n: ti.i32, dt: ti.f32, g: ti.f32, sleep_steps: ti.i32,
-             d: ti.f32, v_wake: ti.f32) -> ti.f32:
-    """Wake, then predict (Macklin et al. 2014, Alg. 1): symplectic Euler ``v += dt g``,
-    ``x* = x + dt v``; sleeping particles stay put. A sleeping particle wakes when a touching
-    neighbour moved faster than ``v_wake`` in the last substep. Returns the largest distance of a
-    predicted position from its place at the last neighbour-list build (m)."""
+             bstamp: ti.template(), act: ti.template(), na: ti.i32, dt: ti.f32, g: ti.f32, sleep_steps: ti.i32,
+             build: ti.i32) -> ti.f32:
+    """Predict (Macklin et al. 2014, Alg. 1): symplectic Euler ``v += dt g``, ``x* = x + dt v``
+    for the active (awake at the last build) particles; sleeping ones stay put. Returns the
+    largest distance of a predicted position from its place at the last neighbour-list build
+    (m), or 1e30 when an awake particle's list is older than the last build (it just woke)."""
     moved = 0.0
-    for blk in range((n + BLOCK - 1) // BLOCK):
+    for blk in range((na + BLOCK - 1) // BLOCK):
         m = 0.0
-        for i in range(blk * BLOCK, ti.min(n, blk * BLOCK + BLOCK)):
-            if cnt[i] >= sleep_steps:
-                for s in range(nnb[i]):
-                    j = nb[i, s]
-                    if cnt[j] < sleep_steps and v[j].norm() > v_wake and (x[i] - x[j]).norm() < 1.05 * d:
-                        cnt[i] = 0
+        for k in range(blk * BLOCK, ti.min(na, blk * BLOCK + BLOCK)):
+            i = act[k]
             if cnt[i] >= sleep_steps:
                 p[i] = x[i]
                 v[i] = vec3(0.0, 0.0, 0.0)
@@ -207,24 +203,27 @@ def _predict(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templa
                 pi = x[i] + dt * vi
                 p[i] = pi
                 m = ti.max(m, (pi - xb[i]).norm())
+                if bstamp[i] != build:
+                    m = 1e30
         ti.atomic_max(moved, m)
     return moved
 
 
 @ti.kernel
-def predict(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, nb: IA2, nnb: IA, n: ti.i32, dt: ti.f32, g: ti.f32,
-            sleep_steps: ti.i32, d: ti.f32, v_wake: ti.f32) -> ti.f32:
-    return _predict(x, p, v, xb, cnt, nb, nnb, n, dt, g, sleep_steps, d, v_wake)
+def predict(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, bstamp: IA, act: IA, na: ti.i32, dt: ti.f32, g: ti.f32,
+            sleep_steps: ti.i32, build: ti.i32) -> ti.f32:
+    return _predict(x, p, v, xb, cnt, bstamp, act, na, dt, g, sleep_steps, build)
 
 
 @ti.func
 def _contact_shares(x: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
-                    wsh: ti.template(), n: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
+                    wsh: ti.template(), act: ti.template(), na: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
     """Each contact's share ``w_i / (w_i + w_j)`` for this substep (see :func:`_share`), from the
     heights at the start of the substep (mass scaling is fixed per substep, as in Macklin et al.
     2014, Sec. 7.1); computed once instead of in every iteration (one ``exp`` per contact)."""
     d, k = prm[1], prm[2]
-    for i in range(n):
+    for kk in range(na):
+        i = act[kk]
         if cnt[i] < sleep_steps:
             for s in range(nnb[i]):
                 j = nb[i, s]
@@ -232,18 +231,19 @@ def _contact_shares(x: ti.template(), cnt: ti.template(), nb: ti.template(), nnb
 
 
 @ti.kernel
-def contact_shares(x: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, n: ti.i32, prm: FA, sleep_steps: ti.i32):
-    _contact_shares(x, cnt, nb, nnb, wsh, n, prm, sleep_steps)
+def contact_shares(x: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, act: IA, na: ti.i32, prm: FA, sleep_steps: ti.i32):
+    _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps)
 
 
 @ti.func
 def _prestabilise(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
-                  wsh: ti.template(), lams: ti.template(), n: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
+                  wsh: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32, rev: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
     """Pre-stabilisation (Macklin et al. 2014, Sec. 5.2): solve contacts on the current positions
     x and apply the same correction to x and x*, which removes initial overlap without turning it
     into velocity (spawned or deeply pressed piles do not explode)."""
     r, d, k = prm[0], prm[1], prm[2]
-    for i in range(n):
+    for kk in range(na):
+        i = act[kk] if rev == 0 else act[na - 1 - kk]
         if cnt[i] < sleep_steps:
             xi = x[i]
             x0 = xi
@@ -263,14 +263,21 @@ def _prestabilise(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: ti
 
 
 @ti.kernel
-def prestabilise(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lams: FA2, n: ti.i32, prm: FA,
+def prestabilise(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lams: FA2, act: IA, na: ti.i32, rev: ti.i32, prm: FA,
                  sleep_steps: ti.i32):
-    _prestabilise(x, p, cnt, nb, nnb, wsh, lams, n, prm, sleep_steps)
+    _prestabilise(x, p, cnt, nb, nnb, wsh, lams, act, na, rev, prm, sleep_steps)
 
 
 @ti.func
-def _solve_contacts(p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
-                    wsh: ti.template(), lam: ti.template(), lams: ti.template(), n: ti.i32, prm: ti.template(),
+def _snapshot(p: ti.template(), q: ti.template(), act: ti.template(), na: ti.i32):
+    for kk in range(na):
+        i = act[kk]
+        q[i] = p[i]
+
+
+@ti.func
+def _solve_contacts(p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
+                    wsh: ti.template(), lam: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32, rev: ti.i32, prm: ti.template(),
                     sleep_steps: ti.i32):
     """One contact iteration on x*, in place (Gauss-Seidel order: particles are sorted by cell,
     bottom layer first, and each contact's correction is applied at once).
@@ -281,12 +288,13 @@ def _solve_contacts(p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb
     chaotic relaxation). Then the moving spatula, then the static shapes.
     """
     r, d, k = prm[0], prm[1], prm[2]
-    for i in range(n):
+    for kk in range(na):
+        i = act[kk] if rev == 0 else act[na - 1 - kk]
         if cnt[i] < sleep_steps:
             pi = p[i]
             for s in range(nnb[i]):
                 j = nb[i, s]
-                pj = p[j]
+                pj = q[j]
                 dv = pi - pj
                 d2 = dv.dot(dv)
                 if d2 < d * d:
@@ -309,14 +317,14 @@ def _solve_contacts(p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb
 
 
 @ti.kernel
-def solve_contacts(p: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, n: ti.i32, prm: FA,
+def solve_contacts(p: V3A, q: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, act: IA, na: ti.i32, rev: ti.i32, prm: FA,
                    sleep_steps: ti.i32):
-    _solve_contacts(p, cnt, nb, nnb, wsh, lam, lams, n, prm, sleep_steps)
+    _solve_contacts(p, q, cnt, nb, nnb, wsh, lam, lams, act, na, rev, prm, sleep_steps)
 
 
 @ti.func
 def _friction_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
-                   wsh: ti.template(), lam: ti.template(), lams: ti.template(), flag: ti.template(), n: ti.i32,
+                   wsh: ti.template(), lam: ti.template(), lams: ti.template(), flag: ti.template(), act: ti.template(), na: ti.i32, rev: ti.i32,
                    prm: ti.template(), sleep_steps: ti.i32):
     """One friction pass after the contact iterations, with each contact's summed penetration as
     the normal measure (Macklin et al. 2014, eqs. 23-24, applied once per substep: friction in
@@ -324,7 +332,8 @@ def _friction_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: t
     measured against the neighbour's motion, the table (static), the walls or the spatula's own
     motion at the contact point. Clears the accumulators for the next substep."""
     r, d, k = prm[0], prm[1], prm[2]
-    for i in range(n):
+    for kk in range(na):
+        i = act[kk] if rev == 0 else act[na - 1 - kk]
         if cnt[i] < sleep_steps:
             pi = p[i]
             xi = x[i]
@@ -381,14 +390,14 @@ def _friction_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: t
 
 
 @ti.kernel
-def friction(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, flag: IA, n: ti.i32, prm: FA,
+def friction(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, flag: IA, act: IA, na: ti.i32, rev: ti.i32, prm: FA,
              sleep_steps: ti.i32):
-    _friction_pass(x, p, cnt, nb, nnb, wsh, lam, lams, flag, n, prm, sleep_steps)
+    _friction_pass(x, p, cnt, nb, nnb, wsh, lam, lams, flag, act, na, rev, prm, sleep_steps)
 
 
 @ti.func
 def _deep_overlap_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
-                       wsh: ti.template(), lams: ti.template(), n: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
+                       wsh: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32, rev: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
     """After friction, remove only the part of an overlap beyond ``prm[11] * d`` (1 % of d).
 
     Static friction against the table resists the horizontal separation of two bottom-layer
@@ -398,7 +407,8 @@ def _deep_overlap_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), n
     alike, so it adds no velocity (a velocity kick here kept single grains jittering)."""
     r, d = prm[0], prm[1]
     tol = prm[11] * d
-    for i in range(n):
+    for kk in range(na):
+        i = act[kk] if rev == 0 else act[na - 1 - kk]
         if cnt[i] < sleep_steps:
             pi = p[i]
             moved = 0
@@ -420,7 +430,8 @@ def _deep_overlap_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), n
 
 @ti.func
 def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.template(), cnt: ti.template(),
-            flag: ti.template(), n: ti.i32, dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32,
+            flag: ti.template(), nb: ti.template(), nnb: ti.template(), act: ti.template(), na: ti.i32,
+            n: ti.i32, dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32,
             sleep_steps: ti.i32, prm: ti.template(), out: ti.template()):
     """Velocity update ``v = (x* - x) / dt`` and commit (Macklin et al. 2014, Alg. 1), with
 
@@ -429,26 +440,26 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
       free flight is untouched;
     * damping ``v *= damp`` for particles in contact;
     * sleeping: a particle slower than ``v_sleep`` for ``sleep_steps`` substeps sleeps (immovable
-      until woken); nothing sleeps within the wake distance of a moving spatula.
+      until woken); an awake particle faster than ``prm[12]`` wakes the sleeping grains it
+      touches, and nothing sleeps within the wake distance of a moving spatula.
 
     ``out``: 0 max speed, 1 max distance from the last neighbour build, 2 count of non-finite or
-    escaped particles, 3 awake particles (all over this substep).
+    escaped particles, 3 awake particles, 4 particles woken (their lists need a rebuild).
     """
     r = prm[0]
-    for a in range(4):
+    d = prm[1]
+    for a in range(5):
         out[a] = 0.0
-    for blk in range((n + BLOCK - 1) // BLOCK):
-        vmax, dmax, nbad, nawake = 0.0, 0.0, 0, 0
-        for i in range(blk * BLOCK, ti.min(n, blk * BLOCK + BLOCK)):
+    for blk in range((na + BLOCK - 1) // BLOCK):
+        vmax, dmax, nbad, nawake, nwoken = 0.0, 0.0, 0, 0, 0
+        for kk in range(blk * BLOCK, ti.min(na, blk * BLOCK + BLOCK)):
+            i = act[kk]
             near_tool = 0
             if prm[16 + 5] > 0.5:
                 pen, nrm = _tool_contact(x[i], r + prm[32 + 8], prm, 1)
                 if pen > 0.0:
                     near_tool = 1
-            if cnt[i] >= sleep_steps:
-                if near_tool == 1:
-                    cnt[i] = 0
-            else:
+            if cnt[i] < sleep_steps:
                 pi = p[i]
                 vn = (pi - x[i]) / dt
                 sp = vn.norm()
@@ -474,6 +485,12 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
                 if cnt[i] >= sleep_steps:
                     vn = vec3(0.0, 0.0, 0.0)
                 v[i] = vn
+                if sp > prm[12]:
+                    for s in range(nnb[i]):
+                        j = nb[i, s]
+                        if cnt[j] >= sleep_steps and (pi - x[j]).norm() < 1.05 * d:
+                            cnt[j] = 0
+                            nwoken += 1
                 vmax = ti.max(vmax, sp)
                 dmax = ti.max(dmax, (pi - xb[i]).norm())
                 nawake += 1
@@ -481,13 +498,23 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
         ti.atomic_max(out[1], dmax)
         ti.atomic_add(out[2], ti.cast(nbad, ti.f32))
         ti.atomic_add(out[3], ti.cast(nawake, ti.f32))
+        ti.atomic_add(out[4], ti.cast(nwoken, ti.f32))
+    if prm[16 + 5] > 0.5:  # the moving spatula wakes sleeping grains near it
+        for blk in range((n + BLOCK - 1) // BLOCK):
+            nw = 0
+            for i in range(blk * BLOCK, ti.min(n, blk * BLOCK + BLOCK)):
+                if cnt[i] >= sleep_steps:
+                    pen, nrm = _tool_contact(x[i], r + prm[32 + 8], prm, 1)
+                    if pen > 0.0:
+                        cnt[i] = 0
+                        nw += 1
+            ti.atomic_add(out[4], ti.cast(nw, ti.f32))
 
 
 @ti.kernel
-def update(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, flag: IA, n: ti.i32, dt: ti.f32, vcap: ti.f32,
-           damp: ti.f32, v_sleep: ti.f32, sleep_steps: ti.i32, prm: FA,
-           out: FA):
-    _update(x, p, v, xb, cnt, flag, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
+def update(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, flag: IA, nb: IA2, nnb: IA, act: IA, na: ti.i32, n: ti.i32,
+           dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, sleep_steps: ti.i32, prm: FA, out: FA):
+    _update(x, p, v, xb, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
 
 
 @ti.kernel
@@ -560,13 +587,31 @@ def scatter(cid: IA, cursor: IA, perm: IA, n: ti.i32, x: V3A, p: V3A, v: V3A, cn
 
 
 @ti.kernel
-def neighbours(p: V3A, xb: V3A, start: IA, count: IA, nb: IA2, nnb: IA, lam: FA2, n: ti.i32, org: vec3,
-               inv_cell: ti.f32, dims: ti.math.ivec3, radius: ti.f32, out: FA) -> ti.i32:
-    """All particles within ``radius = d + skin`` of each particle (27 cells of side >= radius);
-    the list stays valid until some particle moves by ``skin / 2``. Returns the largest count."""
+def collect_active(order: IA, cnt: IA, act: IA, n: ti.i32, sleep_steps: ti.i32, everyone: ti.i32) -> ti.i32:
+    """The active list: awake particles (all with ``everyone``) in cell order, so the in-place
+    iterations sweep bottom to top (serial compaction; a few microseconds per 10k particles)."""
+    k = 0
+    ti.loop_config(serialize=True)
+    for q in range(n):
+        i = order[q]
+        if everyone == 1 or cnt[i] < sleep_steps:
+            act[k] = i
+            k += 1
+    return k
+
+
+@ti.kernel
+def neighbours(p: V3A, xb: V3A, start: IA, count: IA, order: IA, act: IA, na: ti.i32, nb: IA2, nnb: IA, lam: FA2,
+               bstamp: IA, build: ti.i32, org: vec3, inv_cell: ti.f32, dims: ti.math.ivec3, radius: ti.f32,
+               out: FA) -> ti.i32:
+    """All particles within ``radius = d + skin`` of each active particle (27 cells of side >=
+    radius, ``order`` lists the particles of each cell); the list stays valid until the particle
+    or a neighbour moves by ``skin / 2``. Sleeping particles keep no list: they do not move, and
+    the awake grains that touch them wake them. Returns the largest count."""
     out[0] = 0.0
     r2 = radius * radius
-    for i in range(n):
+    for kk in range(na):
+        i = act[kk]
         pi = p[i]
         c = _cell(pi, org, inv_cell, dims)
         k = 0
@@ -575,18 +620,33 @@ def neighbours(p: V3A, xb: V3A, start: IA, count: IA, nb: IA2, nnb: IA, lam: FA2
             if cc[0] >= 0 and cc[1] >= 0 and cc[2] >= 0 and cc[0] < dims[0] and cc[1] < dims[1] and cc[2] < dims[2]:
                 lin = (cc[2] * dims[1] + cc[1]) * dims[0] + cc[0]
                 for q in range(start[lin], start[lin] + count[lin]):
-                    if q != i:
-                        dv = pi - p[q]
+                    j = order[q]
+                    if j != i:
+                        dv = pi - p[j]
                         if dv.dot(dv) < r2:
                             if k < MAX_NEIGHBOURS:
-                                nb[i, k] = q
+                                nb[i, k] = j
                                 lam[i, k] = 0.0
                             k += 1
         nnb[i] = ti.min(k, MAX_NEIGHBOURS)
         xb[i] = pi
+        bstamp[i] = build
         if ti.cast(k, ti.f32) > out[0]:  # read first: float atomics are slow on the CPU
             ti.atomic_max(out[0], ti.cast(k, ti.f32))
     return ti.cast(out[0], ti.i32)
+
+
+@ti.kernel
+def cell_order(cid: IA, cursor: IA, order: IA, n: ti.i32):
+    """``order``: particle indices sorted by cell (counting sort, no data moved)."""
+    for i in range(n):
+        order[ti.atomic_add(cursor[cid[i]], 1)] = i
+
+
+@ti.kernel
+def identity(order: IA, n: ti.i32):
+    for i in range(n):
+        order[i] = i
 
 
 # ----------------------------------------------------------------------------------------------
@@ -622,17 +682,24 @@ def max_overlap(x: V3A, nb: IA2, nnb: IA, n: ti.i32, d: ti.f32, out: FA):
 
 
 @ti.kernel
-def solve_substep(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2,
-                  flag: IA, n: ti.i32, prm: FA, sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(),
-                  dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, out: FA):
+def solve_substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2,
+                  flag: IA, act: IA, na: ti.i32, parity: ti.i32, n: ti.i32, prm: FA, sleep_steps: ti.i32, prestab: ti.template(),
+                  iters: ti.template(), dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, out: FA):
     """Everything of a substep after the prediction and the neighbour-list check, fused into one
-    launch (each stage is a top-level parallel loop; Python's per-launch overhead, ~0.1 ms, is paid
-    once): shares, pre-stabilisation, contact iterations, friction, velocity update."""
-    _contact_shares(x, cnt, nb, nnb, wsh, n, prm, sleep_steps)
+    launch (each stage is a top-level parallel loop over the active particles; Python's
+    per-launch overhead, ~0.1 ms, is paid once): shares, pre-stabilisation, contact iterations,
+    friction, deep-overlap bound, velocity update.
+
+    In-place sweeps in one fixed order drift a pile towards the start of the order (about 2 cm
+    over a settling pile in a first version): the iterations alternate forward and backward
+    through the active list, and the single passes alternate from substep to substep
+    (``parity``), a symmetric Gauss-Seidel."""
+    _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps)
     for _ in ti.static(range(prestab)):
-        _prestabilise(x, p, cnt, nb, nnb, wsh, lams, n, prm, sleep_steps)
-    for _ in ti.static(range(iters)):
-        _solve_contacts(p, cnt, nb, nnb, wsh, lam, lams, n, prm, sleep_steps)
-    _friction_pass(x, p, cnt, nb, nnb, wsh, lam, lams, flag, n, prm, sleep_steps)
-    _deep_overlap_pass(x, p, cnt, nb, nnb, wsh, lams, n, prm, sleep_steps)
-    _update(x, p, v, xb, cnt, flag, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
+        _prestabilise(x, p, cnt, nb, nnb, wsh, lams, act, na, parity, prm, sleep_steps)
+    for it in ti.static(range(iters)):
+        _snapshot(p, q, act, na)
+        _solve_contacts(p, q, cnt, nb, nnb, wsh, lam, lams, act, na, (it + parity) % 2, prm, sleep_steps)
+    _friction_pass(x, p, cnt, nb, nnb, wsh, lam, lams, flag, act, na, parity, prm, sleep_steps)
+    _deep_overlap_pass(x, p, cnt, nb, nnb, wsh, lams, act, na, 1 - parity, prm, sleep_steps)
+    _update(x, p, v, xb, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)

@@ -167,6 +167,10 @@ class GranularSolver:
         self.x2, self.p2, self.v2 = (ti.ndarray(v3, c) for _ in range(3))
         self.cnt, self.pid, self.flag, self.cid, self.perm, self.nnb, self.cnt2, self.pid2 = (
             ti.ndarray(ti.i32, c) for _ in range(8))
+        self.order, self.act, self.bstamp = (ti.ndarray(ti.i32, c) for _ in range(3))
+        self.bstamp.fill(-1)
+        self.na = 0
+        self.build_id = 0
         self.nb = ti.ndarray(ti.i32, (c, K.MAX_NEIGHBOURS))
         self.lam = ti.ndarray(ti.f32, (c, K.MAX_NEIGHBOURS))
         self.wsh = ti.ndarray(ti.f32, (c, K.MAX_NEIGHBOURS))
@@ -187,7 +191,8 @@ class GranularSolver:
         m = self.material
         return np.array([m.radius_m, 2 * m.radius_m, m.shock_k, m.mu_static, m.mu_kinetic, m.ground_mu_static,
                          m.ground_mu_kinetic, m.tool_mu_static, m.tool_mu_kinetic, m.wall_mu_static,
-                         m.wall_mu_kinetic, self.params.overlap_tolerance_d, 0, 0, 0, 0], dtype=np.float32)
+                         m.wall_mu_kinetic, self.params.overlap_tolerance_d, self.params.wake_speed_mps, 0, 0, 0],
+                        dtype=np.float32)
 
     def _update_shape_vectors(self) -> None:
         x0, x1, y0, y1, _ = self.bounds_m
@@ -252,6 +257,7 @@ class GranularSolver:
         full[:n] = pos
         self.x.from_numpy(full)
         self.p.from_numpy(full)
+        self.p2.from_numpy(full)  # the iteration snapshot: sleeping particles keep their place in it
         full[:n] = vel
         self.v.from_numpy(full)
         ids = np.zeros(self.capacity, np.int32)
@@ -286,10 +292,15 @@ class GranularSolver:
 
     def wake_all(self) -> None:
         K.set_sleep(self.cnt, self.n, 0)
+        self._force_rebuild = True
 
     # ------------------------------------------------------------------------------------------
-    def rebuild(self) -> None:
-        """Sort particles by cell and rebuild the neighbour list (grid over the occupied box)."""
+    #: physically reorder the particle arrays every this many rebuilds
+    RESORT_EVERY = 16
+
+    def rebuild(self, everyone: bool = False, resort: bool = False) -> None:
+        """Sort particles by cell over the occupied box and rebuild the neighbour lists of the
+        awake particles (``everyone``: of all), the active list in cell order (bottom first)."""
         if self.n == 0:
             return
         r = self.material.radius_m
@@ -312,11 +323,19 @@ class GranularSolver:
         inv = 1.0 / cell
         K.count_cells(self.p, self.cid, self.cell_count, self.n, org, inv, dims_v)
         K.prefix_sum(self.cell_count, self.cell_start, self.cell_cursor, int(np.prod(dims)))
-        K.scatter(self.cid, self.cell_cursor, self.perm, self.n, self.x, self.p, self.v, self.cnt, self.pid,
-                  self.x2, self.p2, self.v2, self.cnt2, self.pid2)
-        # sorted by cell now: the counts and starts still hold for the new order
-        k = K.neighbours(self.p, self.xb, self.cell_start, self.cell_count, self.nb, self.nnb, self.lam, self.n,
-                         org, inv, dims_v, radius, self.out)
+        if resort or self.rebuilds % self.RESORT_EVERY == 0:
+            # move the particle data into cell order now and then (memory locality); the counts
+            # and starts hold for the new order, which is then the identity
+            K.scatter(self.cid, self.cell_cursor, self.perm, self.n, self.x, self.p, self.v, self.cnt, self.pid,
+                      self.x2, self.p2, self.v2, self.cnt2, self.pid2)
+            K.identity(self.order, self.n)
+        else:
+            K.cell_order(self.cid, self.cell_cursor, self.order, self.n)
+        self.build_id += 1
+        sleep_steps = int(self.params.sleep_substeps) if self.params.sleeping else 1 << 30
+        self.na = int(K.collect_active(self.order, self.cnt, self.act, self.n, sleep_steps, int(everyone)))
+        k = K.neighbours(self.p, self.xb, self.cell_start, self.cell_count, self.order, self.act, self.na, self.nb,
+                         self.nnb, self.lam, self.bstamp, self.build_id, org, inv, dims_v, radius, self.out)
         self.max_neighbours = int(k)
         if k > K.MAX_NEIGHBOURS:
             raise SimulationError(f"a particle has {k} neighbours within {radius * 1e3:.2f} mm (more than "
@@ -337,15 +356,17 @@ class GranularSolver:
             self._prm_dirty = False
         P = self.prm
         r = self.material.radius_m
-        moved = K.predict(self.x, self.p, self.v, self.xb, self.cnt, self.nb, self.nnb, self.n, dt,
-                          pr.gravity_mps2, sleep_steps, 2 * r, pr.wake_speed_mps if pr.sleeping else 1e30)
-        # the list holds every contact while no particle is more than half the skin from where it
-        # was at the build (a margin of 0.1 r covers the corrections within the substep)
-        if self._force_rebuild or moved + 0.1 * r > 0.5 * pr.skin_radii * r:
+        moved = K.predict(self.x, self.p, self.v, self.xb, self.cnt, self.bstamp, self.act, self.na, dt,
+                          pr.gravity_mps2, sleep_steps, self.build_id)
+        # the lists hold every contact while no particle is more than half the skin from where it
+        # was at the build (a margin of 0.1 r covers the corrections within the substep); woken
+        # particles need lists of their own
+        if self._force_rebuild or self._last_out[4] > 0 or moved + 0.1 * r > 0.5 * pr.skin_radii * r:
             self.rebuild()
-        K.solve_substep(self.x, self.p, self.v, self.xb, self.cnt, self.nb, self.nnb, self.wsh, self.lam, self.lams,
-                        self.flag, self.n, P, sleep_steps, int(pr.prestab_iterations), int(pr.iterations), dt,
-                        pr.speed_cap_mps, math.exp(-pr.damping_per_s * dt), pr.sleep_speed_mps, self.out)
+        K.solve_substep(self.x, self.p, self.p2, self.v, self.xb, self.cnt, self.nb, self.nnb, self.wsh, self.lam, self.lams,
+                        self.flag, self.act, self.na, self.substeps % 2, self.n, P, sleep_steps, int(pr.prestab_iterations),
+                        int(pr.iterations), dt, pr.speed_cap_mps, math.exp(-pr.damping_per_s * dt),
+                        pr.sleep_speed_mps, self.out)
         x0, x1, y0, y1, zmax = self.bounds_m
         out = self.out.to_numpy()
         self._last_out = out
@@ -363,7 +384,8 @@ class GranularSolver:
         """Largest particle-particle overlap and table penetration (m), on a fresh neighbour list."""
         if self.n == 0:
             return 0.0, 0.0
-        self.rebuild()
+        self.rebuild(everyone=True)
+        self._force_rebuild = True  # back to lists of the awake particles only
         K.max_overlap(self.x, self.nb, self.nnb, self.n, 2 * self.material.radius_m, self.out)
         o = self.out.to_numpy()
         return float(max(o[0], 0.0)), float(max(o[1], 0.0))

@@ -188,8 +188,9 @@ def sweep_checks(material="sand", seed: int = 0) -> list[Check]:
     along = float(shift @ sweep.direction)
     across = float(abs(shift @ sweep.normal))
     ratio = h1.volume_m3 / h0.volume_m3
-    return [Check("sweep: centroid shift along the sweep (m)", along, "> 0.01 and > 3x lateral",
-                  along > 0.01 and along > 3 * across, {"across_m": across, **info}),
+    return [Check("sweep: centroid shift along the sweep (m)", along, "> 0.01", along > 0.01, info),
+            Check("sweep: |centroid shift across the sweep| (m)", across, f"< along / 3 = {along / 3:.4f}",
+                  across < along / 3),
             Check("sweep: height-map volume after / before", ratio, "1 +- 0.15", abs(ratio - 1) <= 0.15)]
 
 

@@ -4,7 +4,7 @@ description: dry quartz sand, coarse-grained
 radius_m: 0.0025            # simulated particle radius r, m (real grains 0.1-1 mm)
 density_kg_m3: 2650         # quartz grain density
 packing_fraction: 0.6       # bulk solid fraction of loose-poured dry sand
-mu_static: 0.2              # particle-particle, Macklin et al. 2014 eqs. 23-24 (calibrated: lifted-cylinder pile)
+mu_static: 0.2              # particle-particle, Macklin et al. 2014 eqs. 23-24 (calibrated: lifted-cylinder pile, 31.5 / 31.8 deg on seeds 0 / 1)
 mu_kinetic: 0.15
 ground_mu_static: 0.5       # against the table
 ground_mu_kinetic: 0.4

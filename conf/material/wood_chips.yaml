@@ -4,8 +4,8 @@ description: wood chips (garden mulch), coarse-grained as spheres
 radius_m: 0.0025            # simulated particle radius r, m (real chips 5-25 mm long, flat)
 density_kg_m3: 500          # wood
 packing_fraction: 0.45      # flat chips pack loosely
-mu_static: 0.7              # particle-particle (calibrated: lifted-cylinder pile)
-mu_kinetic: 0.6
+mu_static: 0.5              # particle-particle (calibrated: lifted-cylinder pile, 43.8 / 40.1 deg on seeds 0 / 1)
+mu_kinetic: 0.4
 ground_mu_static: 0.7
 ground_mu_kinetic: 0.6
 tool_mu_static: 0.5

@@ -106,11 +106,15 @@ class Scene:
         camera: a :class:`DepthCamera` (default: 0.8 m above the centre, 320 x 320 px).
         camera_frames: depth frames fused per observation.
         arch: Taichi architecture.
+        fuser: keyword arguments of :class:`sandsim.sensing.HeightMapFuser` (default: no outlier
+            rejection, ``outlier_m=None``: a rendered image has no flying pixels, and a steep ridge
+            rises more than the default 3 cm within one 2 cm cell, so its top would be rejected).
     """
 
     def __init__(self, material="sand", grid: Grid | None = None, params: SolverParams | None = None,
                  spatula: SpatulaParams | None = None, walls: bool = True, z_max_m: float = 0.6,
-                 camera: DepthCamera | None = None, camera_frames: int = 1, arch: str = "cpu"):
+                 camera: DepthCamera | None = None, camera_frames: int = 1, arch: str = "cpu",
+                 fuser: dict | None = None):
         self.material: Material = load_material(material)
         self.grid = grid or Grid.for_workspace()
         self.params = params or SolverParams()
@@ -127,6 +131,7 @@ class Scene:
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
         self.camera = camera or DepthCamera((cx, cy), view_m=1.2 * max(x1 - x0, y1 - y0))
         self.camera_frames = int(camera_frames)
+        self.fuser_kwargs = {"outlier_m": None, **(fuser or {})}
         self._fuser = None
         self._built_capacity = 0
         self.tool_pose = None
@@ -212,7 +217,7 @@ class Scene:
         from sandsim.sensing import HeightMapFuser
 
         if self._fuser is None:
-            self._fuser = HeightMapFuser(self.grid, z_max_m=self.z_max_m)
+            self._fuser = HeightMapFuser(self.grid, **{"z_max_m": self.z_max_m, **self.fuser_kwargs})
         self._fuser.reset()
         hm = None
         for _ in range(max(1, self.camera_frames)):

@@ -35,8 +35,9 @@ def main() -> None:
             t0 = time.perf_counter()
             try:
                 p = w.planner.plan(Sweep(s, e), q)
-            except PlanningError:
+            except PlanningError as exc:
                 refused += 1
+                print(f"  {model} refused ({s[0]:.3f}, {s[1]:.3f}) -> ({e[0]:.3f}, {e[1]:.3f}) m: {exc}")
                 continue
             times.append(time.perf_counter() - t0)
             durations.append(p.trajectory.duration_s)

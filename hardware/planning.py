@@ -58,13 +58,21 @@ class SweepMotionPlanner:
         envelope_margin_m: the tool may leave the workspace rectangle by this much (to the park point).
         envelope_z_max_m: highest tool height allowed (below the camera), metres.
         min_sweep_length_m: shorter sweeps are refused.
+        transit_dip_m: a joint-space transit that starts with the blade hanging above the material
+            may dip at most this far below the lower of its two ends (metres).
+
+    IK seeds (:meth:`seeds`): from the park pose, the first attempt is the Cartesian transit that
+    continues the current branch; if any later segment fails on that branch, each further seed
+    gives an approach configuration reached by a joint-space transit, checked not to dip towards
+    the material, and the whole chain is tracked again from there.
     """
 
     def __init__(self, setup: ArmSetup, grid: Grid, geometry: SweepGeometry | None = None, *,
                  sweep_speed_mps: float = 0.1, move_speed_mps: float = 0.25, velocity_scale: float = 0.5,
                  acceleration_scale: float = 0.3, cartesian_accel_mps2: float = 1.0,
-                 validation_margin: float = 1.0, envelope_margin_m: float = 0.25, envelope_z_max_m: float = 0.6, sweep_margin_m: float = 1e-6,
-                 min_sweep_length_m: float = 0.005, filter_s=(0.02, 0.01), gridpoints: int = 60):
+                 validation_margin: float = 1.0, envelope_margin_m: float = 0.25, envelope_z_max_m: float = 0.6,
+                 sweep_margin_m: float = 1e-6,
+                 min_sweep_length_m: float = 0.005, transit_dip_m: float = 0.02, filter_s=(0.02, 0.01), gridpoints: int = 60):
         self.setup = setup
         self.grid = grid
         self.geometry = geometry or SweepGeometry()
@@ -85,6 +93,7 @@ class SweepMotionPlanner:
         self.validation_margin = float(validation_margin)
         self.sweep_margin_m = float(sweep_margin_m)
         self.min_sweep_length_m = float(min_sweep_length_m)
+        self.transit_dip_m = float(transit_dip_m)
         rng = np.random.default_rng(12345)
         lo, hi = m.q_min_rad, m.q_max_rad
         mid, half = (lo + hi) / 2, (hi - lo) / 2
@@ -150,7 +159,8 @@ class SweepMotionPlanner:
         setup = self.setup
         q_start = q_meas
         T_c = setup.tool_pose(q_meas)
-        if np.arccos(np.clip(-T_c[2, 2], -1, 1)) < np.radians(2.0):
+        vertical = np.arccos(np.clip(-T_c[2, 2], -1, 1)) < np.radians(2.0)
+        if vertical and seed is q_meas:
             # the blade already hangs vertically (the park pose after a sweep): a Cartesian transit at
             # clearance height, so the tool never dips towards the table between configurations
             poses = _transit_poses(T_c, segs[0].poses[0], self.geometry)
@@ -159,13 +169,20 @@ class SweepMotionPlanner:
             p_tr = poses[:, :3, 3]
             q_app = q_tr[-1]
         else:
-            # any other posture (e.g. the first sweep from wherever the arm stands): a joint-space line
-            # to the approach configuration, pulled towards the home posture
+            # any other posture (e.g. the first sweep from wherever the arm stands), or another IK
+            # branch for this sweep: a joint-space line to the approach configuration, pulled towards
+            # the home posture
             q_app = solve_ik(setup, segs[0].poses[0], seed, q_rest=setup.model.q_home_rad)
             n_transit = max(3, int(np.ceil(np.abs(q_app - q_start).max() / 0.02)) + 1)
             u = np.linspace(0.0, 1.0, n_transit)[:, None]
             q_tr = q_start + u * (q_app - q_start)
             p_tr = setup.tool_position(q_tr)
+            if vertical:
+                # from above the material: the joint-space line must not dip towards it
+                z_min = min(T_c[2, 3], segs[0].poses[0][2, 3]) - self.transit_dip_m
+                k = int(np.argmin(p_tr[:, 2]))
+                if p_tr[k, 2] < z_min:
+                    raise PlanningError(f"joint-space transit dips to z = {p_tr[k, 2]:.3f} m, below {z_min:.3f} m")
         parts = []
         tr = parameterize_segment(q_tr, p_tr, self.move_speed_mps, self.limits, setup.model.name, "transit")
         if tr is not None:
@@ -173,6 +190,9 @@ class SweepMotionPlanner:
         q = q_app
         for seg in segs:
             qs = track_path(setup, seg.poses, q)
+            # the segment starts exactly where the previous one ended (rest to rest), even where that
+            # solution was accepted a fraction of a millimetre short and the re-solve would move it
+            qs[0] = q
             part = parameterize_segment(qs, seg.poses[:, :3, 3], seg.speed_max_mps, self.limits,
                                         setup.model.name, seg.name)
             if part is not None:

@@ -1,5 +1,7 @@
 """Franka kinematics, IK, toppra timing and trajectory validation (hardware/)."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -15,7 +17,7 @@ from planners.heightmap import Grid, Sweep
 MODELS = ["fer", "fr3"]
 
 
-def _setup(name, base=(0.25, -0.25, -0.15)):
+def _setup(name, base=(0.25, -0.16, -0.25)):
     m = load_robot_model(name)
     return ArmSetup(m, pose_matrix(base, (0, 0, np.pi / 2)), pose_matrix((0, 0, 0.2), (0, 0, 0)))
 
@@ -91,6 +93,31 @@ def test_random_sweeps_pass_validation_for_both_models(planner):
         assert np.array_equal(traj.q[0], q)
         assert np.abs(traj.dq[[0, -1]]).max() == 0 and np.abs(traj.ddq[[0, -1]]).max() == 0
         q = traj.q[-1]
+
+
+def test_sweeps_between_corners_and_edge_midpoints_pass_validation(planner):
+    """Every pair of the workspace's four corners and four edge midpoints, both directions in turn,
+    chained from each other's end configuration: the far corners at clearance height and the near
+    edge right in front of the base are the hardest poses of the layout."""
+    x0, x1, y0, y1 = planner.grid.extent_m
+    xm, ym = (x0 + x1) / 2, (y0 + y1) / 2
+    points = [(x0, y0), (xm, y0), (x1, y0), (x1, ym), (x1, y1), (xm, y1), (x0, y1), (x0, ym)]
+    q = _park_q(planner)
+    done = 0
+    for k, (i, j) in enumerate(itertools.combinations(range(len(points)), 2)):
+        a, b = (points[i], points[j]) if k % 2 == 0 else (points[j], points[i])
+        p = planner.plan(Sweep(a, b), q)  # raises PlanningError (unreachable, limit broken) otherwise
+        r = p.report
+        assert max(r["max_velocity_ratio"], r["max_acceleration_ratio"], r["max_jerk_ratio"]) <= 1
+        assert r["max_line_deviation_m"] <= 1e-3
+        assert np.array_equal(p.trajectory.q[0], q)
+        # the lift and retreat really reached the clearance height above the sweep's end
+        lift_end = p.trajectory.segments["lift"][1]
+        tool = planner.setup.tool_position(p.trajectory.q[lift_end])
+        assert np.allclose(tool, [*b, planner.geometry.clearance_height_m], atol=1e-3)
+        q = p.trajectory.q[-1]
+        done += 1
+    assert done == 28
 
 
 def test_sweep_segment_follows_the_line_at_speed(planned, planner):

@@ -13,7 +13,7 @@ sensor: fake           # fake | realsense | replay
 replay_path: null      # replay: a .npy/.npz file or a folder of them
 replay_frame: table    # replay point clouds are in the table or the camera frame
 # calibration: base pose in the table frame (origin = workspace's lower-left corner, z up)
-base_xyz_m: [0.25, -0.25, -0.15]        # centred, 0.25 m behind the near edge, 0.15 m below the table top
+base_xyz_m: [0.25, -0.16, -0.25]        # centred, 0.16 m behind the near edge, 0.25 m below the table top (see README)
 base_rpy_rad: [0.0, 0.0, 1.5707963267948966]  # base x axis points into the workspace (+y)
 # the spatula: tool point = centre of the blade's lower edge, in the flange frame
 tool_xyz_m: [0.0, 0.0, 0.20]

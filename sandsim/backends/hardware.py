@@ -15,10 +15,18 @@ Choices (``conf/backend/hardware.yaml``):
 * ``robot_model``: ``fer`` (Panda) or ``fr3`` (``conf/robot_model/``).
 
 Cell layout (defaults, documented in the README): the table frame is the workspace frame, the
-robot base sits at ``(0.25, -0.25, -0.15)`` m — centred 0.25 m behind the workspace's near edge,
-its mounting plate 0.15 m below the table top — facing the workspace (yaw +90 deg); with a 0.20 m
-spatula the whole 0.5 m x 0.5 m workspace is reachable with the blade vertical by both the Panda
-and the FR3 (tests/test_hardware_trajectory.py plans random sweeps over all of it).
+robot base sits at ``(0.25, -0.16, -0.25)`` m — centred 0.16 m behind the workspace's near edge,
+its mounting plate 0.25 m below the table top — facing the workspace (yaw +90 deg). With a 0.20 m
+spatula (0.307 m from the wrist's last axis to the blade edge) this is where one IK branch reaches
+the whole 0.5 m x 0.5 m workspace with the blade vertical, from the sweep height up to the
+clearance height, for both the Panda and the FR3. The reasons: the far corners (0.79 m from a base
+0.25 m behind) are out of reach above a few centimetres, so the base moves closer; a point close
+in front of the base is then reachable with the usual posture (elbow up, joint 1 facing the tool)
+only if the wrist can drop well below the shoulder (elbow limit), so the base moves down. Every
+pose of a 15 x 15 grid x {0, 5, 60, 130} mm x 9 blade yaws has an IK solution 0.1 rad inside every
+joint limit (``python -m hardware.reachability``, an independent analytic IK; the old layout
+0.25 m behind and 0.15 m below fails at the far corners from 6 cm up); tests/test_hardware_trajectory.py
+plans sweeps between all corners and edge midpoints, and random sweeps, for both models.
 """
 
 from __future__ import annotations
@@ -49,7 +57,7 @@ class HardwareWorld(World):
     def __init__(self, grid: Grid, volume_m3: float, robot: str = "fake", robot_model: str = "fr3",
                  sensor: str = "fake", dry_run: bool = False, hostname: str | None = None, realtime: bool = True,
                  replay_path: str | None = None, replay_frame: str = "table",
-                 base_xyz_m=(0.25, -0.25, -0.15), base_rpy_rad=(0.0, 0.0, np.pi / 2),
+                 base_xyz_m=(0.25, -0.16, -0.25), base_rpy_rad=(0.0, 0.0, np.pi / 2),
                  tool_xyz_m=(0.0, 0.0, 0.2), tool_rpy_rad=(0.0, 0.0, 0.0),
                  spatula_width_m: float = DEFAULT_SPATULA_WIDTH_M, geometry: dict | None = None,
                  motion: dict | None = None, camera: dict | None = None, fusion: dict | None = None,

@@ -132,6 +132,9 @@ def test_reflex_mid_sweep_stops_the_episode_and_locks_the_robot(tmp_path):
     (["backend.robot=franky"], "needs backend.hostname"),
     (["backend.sensor=replay"], "needs backend.replay_path"),
     (["backend.sensor=lidar"], "backend.sensor='lidar'"),
+    (["backend.sensor=sim"], "needs backend.fake.world=sim"),
+    (["backend.fake.world=mpm"], "backend.fake.world='mpm'"),
+    (["backend=sim_franka", "backend.spatula_width_m=0.1"], "0.07 m wide"),
 ])
 def test_bad_config_is_refused_before_motion(overrides, match):
     with pytest.raises(ConfigError, match=match):

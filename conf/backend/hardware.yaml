@@ -9,7 +9,7 @@ robot_model: fr3       # conf/robot_model/<name>.yaml: fer (Panda) | fr3
 hostname: null         # the robot's FCI address, e.g. 172.16.0.2 (franky, panda_py)
 realtime: true         # libfranka realtime scheduling (false only for simulated robots)
 dry_run: false         # plan, validate and write trajectories/ without moving
-sensor: fake           # fake | realsense | replay
+sensor: fake           # fake | realsense | replay | sim (the simulator's camera, with fake.world=sim)
 replay_path: null      # replay: a .npy/.npz file or a folder of them
 replay_frame: table    # replay point clouds are in the table or the camera frame
 # calibration: base pose in the table frame (origin = workspace's lower-left corner, z up)
@@ -51,6 +51,8 @@ fusion:                      # sandsim.sensing.HeightMapFuser
   point_sigma_m: 0.002
   process_sigma_m: 0.001
 fake:
+  world: push_model          # what the fake robot sweeps: push_model | sim (see backend=sim_franka)
+  path_period_s: 0.01        # sim: forward kinematics of the executed q replayed every this many seconds
   keep_lateral: true         # push model of the fake world
   contact_tol_m: 0.002       # blade counts as touching within this of the sweep height
   fault_at_s: null           # inject a fault this far into the next motion (tests)

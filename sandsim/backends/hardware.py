@@ -11,7 +11,11 @@ Choices (``conf/backend/hardware.yaml``):
 * ``robot``: ``fake`` (records commands; sweeps a push-model world along the forward kinematics
   of what it executed), ``franky`` (franky-control), ``panda_py`` (panda-python), or ``none``
   (only with ``dry_run``);
-* ``sensor``: ``fake`` (a virtual depth camera rendering the fake world), ``realsense``, ``replay``;
+* ``sensor``: ``fake`` (a virtual depth camera rendering the fake world), ``realsense``, ``replay``,
+  or ``sim`` (the simulator's own virtual camera, with ``fake.world=sim``);
+* ``fake.world``: what fake robots sweep — ``push_model`` or ``sim`` (the Taichi simulator, whose
+  spatula replays the forward kinematics of the very trajectory that was validated and written to
+  ``trajectories/``; ``backend=sim_franka`` is this with the simulator's settings of ``backend=sim``);
 * ``robot_model``: ``fer`` (Panda) or ``fr3`` (``conf/robot_model/``).
 
 Cell layout (defaults, documented in the README): the table frame is the workspace frame, the
@@ -36,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hardware.timing import DT_S
 from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, Grid, HeightMap, Sweep
 from sandsim.inits import InitialDistribution
 from sandsim.io import atomic_save_npz
@@ -46,7 +51,15 @@ __all__ = ["HardwareWorld", "ROBOTS", "SENSORS"]
 log = logging.getLogger("sandsim.hardware")
 
 ROBOTS = ("fake", "franky", "panda_py", "none")
-SENSORS = ("fake", "realsense", "replay")
+SENSORS = ("fake", "realsense", "replay", "sim")
+FAKE_WORLDS = ("push_model", "sim")
+
+
+def _plain(node) -> dict:
+    """A config node (DictConfig or mapping, or None) as a plain dict, interpolations resolved."""
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else dict(node or {})
 
 
 class HardwareWorld(World):
@@ -61,7 +74,7 @@ class HardwareWorld(World):
                  tool_xyz_m=(0.0, 0.0, 0.2), tool_rpy_rad=(0.0, 0.0, 0.0),
                  spatula_width_m: float = DEFAULT_SPATULA_WIDTH_M, geometry: dict | None = None,
                  motion: dict | None = None, camera: dict | None = None, fusion: dict | None = None,
-                 fake: dict | None = None, franky: dict | None = None, **_ignored):
+                 fake: dict | None = None, franky: dict | None = None, sim: dict | None = None, **_ignored):
         super().__init__(grid, volume_m3)
         from hardware.ik import solve_ik
         from hardware.kinematics import ArmSetup, load_robot_model, pose_matrix
@@ -76,6 +89,7 @@ class HardwareWorld(World):
             raise ValueError("backend.robot=none: no robot to move; set backend.robot=fake|franky|panda_py "
                              "or backend.dry_run=true")
         self.dry_run = bool(dry_run)
+        self.spatula_width_m = float(spatula_width_m)
         self.model = load_robot_model(robot_model)
         self.setup = ArmSetup(self.model, pose_matrix(base_xyz_m, base_rpy_rad), pose_matrix(tool_xyz_m, tool_rpy_rad))
         geometry = dict(geometry or {})
@@ -92,7 +106,6 @@ class HardwareWorld(World):
             self.planner = SweepMotionPlanner(self.setup, grid, geom, **dict(motion or {}))
         except TypeError as exc:
             raise ValueError(f"backend.motion: {exc}") from None
-        self.spatula_width_m = float(spatula_width_m)
         # the park configuration: where fake robots start and dry runs plan from
         q_park = None
         for seed in self.planner.seeds(self.model.q_home_rad):
@@ -104,13 +117,25 @@ class HardwareWorld(World):
         if q_park is None:
             raise ValueError(f"backend.geometry.park_xy_m={list(geom.park_xy_m)} is not reachable by {robot_model}")
         self.q_park = q_park
-        fake = dict(fake or {})
+        fake = _plain(fake)
+        fake_world = fake.get("world", "push_model")
+        if fake_world not in FAKE_WORLDS:
+            raise ValueError(f"backend.fake.world={fake_world!r}; choose one of {list(FAKE_WORLDS)}")
+        if sensor == "sim" and fake_world != "sim":
+            raise ValueError("backend.sensor=sim observes the simulator: it needs backend.fake.world=sim")
+        self.path_period_s = float(fake.get("path_period_s", 0.01))
+        if not DT_S <= self.path_period_s <= 0.1:
+            raise ValueError(f"backend.fake.path_period_s={self.path_period_s} must be in [{DT_S}, 0.1] s")
         # the fake world: material the fake camera sees and fake (or simulated) robots sweep
         self.scene = None
-        if robot == "fake" or sensor == "fake":
-            from sandsim.backends.push_model import PushModelWorld
+        self.last_scene_info: dict = {}
+        if robot == "fake" or sensor in ("fake", "sim"):
+            if fake_world == "sim":
+                self.scene = self._make_sim(grid, volume_m3, _plain(sim))
+            else:
+                from sandsim.backends.push_model import PushModelWorld
 
-            self.scene = PushModelWorld(grid, volume_m3, keep_lateral=bool(fake.get("keep_lateral", True)))
+                self.scene = PushModelWorld(grid, volume_m3, keep_lateral=bool(fake.get("keep_lateral", True)))
         self.contact_tol_m = float(fake.get("contact_tol_m", 0.002))
         self.sensor_name = sensor
         self.source = self._make_sensor(sensor, grid, dict(camera or {}), dict(fusion or {}), replay_path,
@@ -127,6 +152,8 @@ class HardwareWorld(World):
         from hardware.sensors import DepthHeightMapSource, FakeDepthCamera, RealSenseCamera, ReplaySource
         from sandsim.sensing import pinhole_intrinsics
 
+        if sensor == "sim":
+            return _SceneObserver(self.scene)
         T_table_cam = pose_matrix(camera.get("xyz_m", (0.25, 0.25, 0.9)), camera.get("rpy_rad", (np.pi, 0.0, 0.0)))
         frames = int(camera.get("frames", 3))
         if sensor == "replay":
@@ -139,6 +166,21 @@ class HardwareWorld(World):
         K = pinhole_intrinsics(w, h, float(camera.get("fov_x_rad", np.radians(60.0))))
         cam = FakeDepthCamera(self.scene.observe, K, T_table_cam, (h, w), float(camera.get("noise_m", 0.001)), seed)
         return DepthHeightMapSource(cam, grid, T_table_cam, frames, **fusion)
+
+    def _make_sim(self, grid, volume_m3, sim: dict):
+        """The Taichi simulator as the fake world (``backend.fake.world=sim``): settings are those of
+        ``backend=sim`` (``conf/backend/sim.yaml``), under ``backend.sim``."""
+        from sandsim.backends.sim import SimWorld
+
+        sim_blade_width_m = DEFAULT_SPATULA_WIDTH_M  # execute_tool_path replays a blade this wide
+
+        sim.pop("_target_", None)
+        if abs(self.spatula_width_m - sim_blade_width_m) > 1e-9:
+            raise ValueError(f"backend.spatula_width_m={self.spatula_width_m} m: the simulator's blade replaying "
+                             f"forward kinematics is {sim_blade_width_m} m wide; use that width with fake.world=sim")
+        world = SimWorld(grid, volume_m3, **sim)
+        self.name = "sim_franka"
+        return world
 
     def _make_robot(self, robot, hostname, realtime, fake, franky):
         from hardware.robots import FakeRobot, FrankyRobot, PandaPyRobot
@@ -190,14 +232,19 @@ class HardwareWorld(World):
             return info
         # the measured configuration may have moved while planning: re-check the start
         self.planner.validate(planned, self.robot.measured_q())
+        self.last_scene_info = {}
         result = self.robot.execute(traj)  # RobotFault (a WorldError) stops the episode
         if self.scene is not None and self.robot_name != "fake":
             self._follow_motion(result)
         info["tracking_error_max_rad"] = _tracking_error(result)
+        info.update({k: v for k, v in self.last_scene_info.items() if k not in info})
         return info
 
+    def particles_m(self):
+        return self.scene.particles_m() if self.scene is not None else None
+
     def close(self) -> None:
-        for part in (self.robot, self.source):
+        for part in (self.robot, self.source, self.scene):
             if part is not None:
                 try:
                     part.close()
@@ -217,12 +264,30 @@ class HardwareWorld(World):
         return path
 
     def _follow_motion(self, result) -> None:
-        """Sweep the fake world along the forward kinematics of the executed joint positions: the blade
-        is in contact while its edge is within ``contact_tol_m`` of the sweep height; the longest
-        contact stretch becomes the executed sweep."""
+        """Move the fake world along the forward kinematics of the executed joint positions.
+
+        * Simulator (``fake.world=sim``): the blade's pose ``T_table_tool(q)`` — the centre of its
+          lower edge and its yaw ``atan2(R_10, R_00)`` (the blade normal, the direction it pushes;
+          a flat blade pushes the same either way) — every ``path_period_s`` of the motion is
+          replayed by :meth:`sandsim.backends.sim.SimWorld.execute_tool_path`, which interpolates
+          it linearly at every substep: approach, descent, sweep, lift and retreat all touch (or
+          miss) the grains exactly where the arm would.
+        * Push model: the blade is in contact while its edge is within ``contact_tol_m`` of the
+          sweep height; the longest contact stretch becomes the executed sweep.
+        """
         if self.scene is None or len(result.q_measured) == 0:
             return
-        p = self.setup.tool_position(np.asarray(result.q_measured))
+        q = np.asarray(result.q_measured)
+        if hasattr(self.scene, "execute_tool_path"):
+            step = max(1, int(round(self.path_period_s / DT_S)))
+            idx = np.arange(0, len(q), step)
+            if idx[-1] != len(q) - 1:
+                idx = np.append(idx, len(q) - 1)
+            T = self.setup.tool_pose(q[idx])
+            yaw = np.arctan2(T[:, 1, 0], T[:, 0, 0])
+            self.last_scene_info = dict(self.scene.execute_tool_path(np.asarray(result.t_s)[idx], T[:, :3, 3], yaw))
+            return
+        p = self.setup.tool_position(q)
         contact = p[:, 2] <= self.planner.geometry.sweep_height_m + self.contact_tol_m
         if not contact.any():
             return
@@ -231,7 +296,24 @@ class HardwareWorld(World):
         a, b = runs[np.argmax(runs[:, 1] - runs[:, 0])]
         start, end = p[a, :2], p[b - 1, :2]
         if np.linalg.norm(end - start) > 1e-4:
-            self.scene.execute(Sweep(start, end, self.spatula_width_m))
+            self.last_scene_info = dict(self.scene.execute(Sweep(start, end, self.spatula_width_m)) or {})
+
+
+class _SceneObserver:
+    """``backend.sensor=sim``: the simulator's own virtual depth camera (its point cloud goes through
+    :mod:`sandsim.sensing`, the code path real clouds take)."""
+
+    def __init__(self, scene):
+        self.scene = scene
+
+    def reset(self) -> None:
+        pass
+
+    def observe(self) -> HeightMap:
+        return self.scene.observe()
+
+    def close(self) -> None:
+        pass
 
 
 def _tracking_error(result) -> float:

@@ -94,6 +94,10 @@ class SweepMotionPlanner:
         self.sweep_margin_m = float(sweep_margin_m)
         self.min_sweep_length_m = float(min_sweep_length_m)
         self.transit_dip_m = float(transit_dip_m)
+        # toppra limits the tool's arc length c(s) of the spline through the IK samples; forward
+        # kinematics between the samples can run a few per cent faster, so toppra gets 97 % of each
+        # Cartesian speed limit and validation checks the full limit
+        self.speed_headroom = 0.97
         rng = np.random.default_rng(12345)
         lo, hi = m.q_min_rad, m.q_max_rad
         mid, half = (lo + hi) / 2, (hi - lo) / 2
@@ -184,7 +188,8 @@ class SweepMotionPlanner:
                 if p_tr[k, 2] < z_min:
                     raise PlanningError(f"joint-space transit dips to z = {p_tr[k, 2]:.3f} m, below {z_min:.3f} m")
         parts = []
-        tr = parameterize_segment(q_tr, p_tr, self.move_speed_mps, self.limits, setup.model.name, "transit")
+        tr = parameterize_segment(q_tr, p_tr, self.speed_headroom * self.move_speed_mps, self.limits,
+                                  setup.model.name, "transit")
         if tr is not None:
             parts.append(tr)
         q = q_app
@@ -193,8 +198,8 @@ class SweepMotionPlanner:
             # the segment starts exactly where the previous one ended (rest to rest), even where that
             # solution was accepted a fraction of a millimetre short and the re-solve would move it
             qs[0] = q
-            part = parameterize_segment(qs, seg.poses[:, :3, 3], seg.speed_max_mps, self.limits,
-                                        setup.model.name, seg.name)
+            part = parameterize_segment(qs, seg.poses[:, :3, 3], self.speed_headroom * seg.speed_max_mps,
+                                        self.limits, setup.model.name, seg.name)
             if part is not None:
                 parts.append(part)
             q = qs[-1]

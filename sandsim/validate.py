@@ -52,7 +52,7 @@ def _scene(material, **kw):
 
 
 def lifted_cylinder_pile(material="sand", seed: int = 0, n_particles: int = 4000, radius_m: float = 0.04,
-                         lift_speed_mps: float = 0.1, centre_m=(0.25, 0.25), max_settle_s: float = 4.0):
+                         lift_speed_mps: float = 0.1, centre_m=(0.25, 0.25), max_settle_s: float = 6.0):
     """A pile made by the lifting-cylinder method: ``n_particles`` fill a tube of ``radius_m``
     standing on the table, settle in it for 0.3 s, then the tube rises at ``lift_speed_mps`` and
     the material flows out under its edge into a cone. Returns the settled :class:`Scene`."""
@@ -72,7 +72,7 @@ def lifted_cylinder_pile(material="sand", seed: int = 0, n_particles: int = 4000
         s.set_cylinder(centre_m, radius_m, z)
         s.substep()
     s.set_cylinder(None)
-    scene.settle(max_settle_s)
+    scene.settle(max_settle_s, speed_mps=0.0)  # until every grain sleeps (or max_settle_s)
     scene.pile_centre_m = centre_m
     scene.spawned = n_particles
     return scene

@@ -5,8 +5,9 @@ description: rounded river gravel (pea gravel), coarse-grained
 radius_m: 0.0025            # simulated particle radius r, m (real pebbles 2-8 mm radius)
 density_kg_m3: 2650         # quartz/granite grain density
 packing_fraction: 0.62      # rounded grains pack slightly denser than sand
-mu_static: 0.22             # particle-particle (calibrated: lifted-cylinder pile, 29.6 / 30.6 deg on seeds 0 / 1)
-mu_kinetic: 0.17
+mu_static: 0.21             # particle-particle (calibrated: lifted-cylinder pile, 26.5 / 29.4 deg on seeds 0 / 1;
+                            # 0.20 gave 22.5 / 27.9, 0.22 gave 29.3-32.3: the slope is this sensitive)
+mu_kinetic: 0.16
 ground_mu_static: 0.4
 ground_mu_kinetic: 0.3
 tool_mu_static: 0.3

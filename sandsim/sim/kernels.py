@@ -702,4 +702,5 @@ def solve_substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, cnt: IA, nb: IA2, nnb
         _solve_contacts(p, q, cnt, nb, nnb, wsh, lam, lams, act, na, (it + parity) % 2, prm, sleep_steps)
     _friction_pass(x, p, cnt, nb, nnb, wsh, lam, lams, flag, act, na, parity, prm, sleep_steps)
     _deep_overlap_pass(x, p, cnt, nb, nnb, wsh, lams, act, na, 1 - parity, prm, sleep_steps)
+    _deep_overlap_pass(x, p, cnt, nb, nnb, wsh, lams, act, na, parity, prm, sleep_steps)  # there and back
     _update(x, p, v, xb, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)

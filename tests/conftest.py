@@ -1,7 +1,13 @@
-import numpy as np
-import pytest
+import os
 
-from planners.heightmap import Grid
+# One Taichi thread per test process: the simulator's in-place contact passes are then bit-reproducible
+# (so a physics check passes or fails the same way every run), and `pytest -n 2` uses both cores.
+os.environ.setdefault("SANDSIM_TAICHI_THREADS", "1")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from planners.heightmap import Grid  # noqa: E402
 
 
 @pytest.fixture

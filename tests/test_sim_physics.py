@@ -70,9 +70,9 @@ def test_sweep_moves_material_along_and_conserves_volume(sweep_checks, prefix):
     assert c.passed, c.row()
 
 
-@pytest.mark.xfail(strict=True, reason="known defect: the in-place passes drift material towards -x/-y "
-                   "(about 1 cm lateral centroid shift on a 3 cm push); see the README's simulator section")
 def test_sweep_spills_symmetrically(sweep_checks):
+    """On one thread (the suite's setting) a sweep spills material evenly to both sides. With several
+    Taichi threads the in-place contact passes race and drift material about 1 cm sideways."""
     c = _check(sweep_checks, "sweep: |centroid shift across")
     assert c.passed, c.row()
 

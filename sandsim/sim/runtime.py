@@ -8,6 +8,7 @@ Taichi runtime; asking for a second, different architecture in the same process 
 from __future__ import annotations
 
 import logging
+import os
 
 __all__ = ["ARCHS", "ensure_taichi", "current_arch"]
 
@@ -24,7 +25,9 @@ def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool
 
     Args:
         arch: one of :data:`ARCHS`.
-        cpu_threads: worker threads on the CPU backend (``None``: Taichi's default, all cores).
+        cpu_threads: worker threads on the CPU backend (``None``: the environment variable
+            ``SANDSIM_TAICHI_THREADS`` if set, else Taichi's default, all cores). One thread makes
+            the in-place contact passes bit-reproducible; the test suite uses it.
         debug: Taichi's debug mode (bounds checks; slow).
     """
     if arch not in ARCHS:
@@ -39,6 +42,8 @@ def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool
     target = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "auto": ti.gpu}[arch]
     kwargs = dict(arch=target, default_fp=ti.f32, default_ip=ti.i32, debug=debug,
                   offline_cache=True, log_level=ti.WARN)
+    if cpu_threads is None and os.environ.get("SANDSIM_TAICHI_THREADS"):
+        cpu_threads = int(os.environ["SANDSIM_TAICHI_THREADS"])
     if cpu_threads:
         kwargs["cpu_max_num_threads"] = int(cpu_threads)
     try:

@@ -133,6 +133,8 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
         for stale in ("failed.json", "summary.json"):
             (out / stale).unlink(missing_ok=True)
     job_cfg = with_rerun(cfg, out)
+    if multirun and "sandsim.sim.runtime" in sys.modules:  # a reused worker: a fresh Taichi for this job
+        sys.modules["sandsim.sim.runtime"].reset_taichi()
     try:
         summary = run(job_cfg, out)
     except WorldError as exc:  # the episode wrote failed.json and its metrics so far

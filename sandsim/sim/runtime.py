@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import os
 
-__all__ = ["ARCHS", "ensure_taichi", "current_arch"]
+__all__ = ["ARCHS", "ensure_taichi", "current_arch", "reset_taichi"]
 
 log = logging.getLogger("sandsim.sim")
 
@@ -65,3 +65,17 @@ def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool
 def current_arch() -> str | None:
     """The architecture Taichi runs on in this process, or ``None`` before :func:`ensure_taichi`."""
     return _state["arch"]
+
+
+def reset_taichi() -> None:
+    """End this process's Taichi runtime (if any), so the next :func:`ensure_taichi` starts afresh.
+
+    Called at the start of every multirun job: Hydra's joblib launcher reuses worker processes, and
+    each job gets its own Taichi initialisation (and no fields of an earlier job's scene)."""
+    if _state["arch"] is None:
+        return
+    import taichi as ti
+
+    ti.reset()
+    _state["arch"] = None
+    log.info("Taichi runtime reset for a new job")

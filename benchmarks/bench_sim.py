@@ -88,11 +88,11 @@ def stage_breakdown(scene, steps: int = 100) -> dict:
         t("rebuild", s.rebuild)
         a = (s.act, s.na)
         t("shares", lambda: K.contact_shares(s.x, s.cnt, s.nb, s.nnb, s.wsh, *a, P, big))
-        t("prestabilise", lambda: K.prestabilise(s.x, s.p, s.cnt, s.nb, s.nnb, s.wsh, s.lams, *a, 0, P, big))
+        t("prestabilise", lambda: K.prestabilise(s.x, s.p, s.p2, s.cnt, s.nb, s.nnb, s.wsh, s.lams, *a, P, big))
         for _ in range(pr.iterations):
-            t("solve", lambda: K.solve_contacts(s.p, s.p2, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, *a, 0, P, big))
-        t("friction", lambda: K.friction(s.x, s.p, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, s.flag, *a, 0, P, big))
-        t("update", lambda: K.update(s.x, s.p, s.v, s.xb, s.cnt, s.flag, s.nb, s.nnb, *a, s.n, dt, pr.speed_cap_mps,
+            t("solve", lambda: K.solve_contacts(s.x, s.p, s.p2, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, *a, P, big))
+        t("friction", lambda: K.friction(s.x, s.p, s.p2, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, s.flag, *a, P, big))
+        t("update", lambda: K.update(s.x, s.p, s.v, s.xb, s.xa, s.cnt, s.flag, s.nb, s.nnb, *a, s.n, dt, pr.speed_cap_mps,
                                      1.0, pr.sleep_speed_mps, big, P, s.out))
     return {k: 1e3 * v / steps for k, v in acc.items()}
 

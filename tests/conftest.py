@@ -1,7 +1,7 @@
 import os
 
-# One Taichi thread per test process: the simulator's in-place contact passes are then bit-reproducible
-# (so a physics check passes or fails the same way every run), and `pytest -n 2` uses both cores.
+# One Taichi thread per test process (the simulator gives bit-identical results on any number of threads,
+# tests/test_sim.py checks it), so that `pytest -n 2` uses both cores without oversubscribing them.
 os.environ.setdefault("SANDSIM_TAICHI_THREADS", "1")
 
 import numpy as np  # noqa: E402

@@ -201,3 +201,31 @@ def test_default_backend_is_sim():
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         plain = compose(config_name="config", overrides=["+task=gather"])
     assert plain.backend._target_ == cfg.backend._target_ == "sandsim.backends.sim.SimWorld"
+
+
+_THREADS_SCRIPT = """
+import hashlib, numpy as np
+from planners.heightmap import Sweep
+from sandsim.inits import InitialDistribution
+from sandsim.sim import Scene
+scene = Scene("sand")
+scene.spawn(InitialDistribution("blob1", seed=2, pile_radius_m=0.05, jitter_m=0.0), 1.5e-4, np.random.default_rng(5))
+scene.execute_sweep(Sweep(np.array([0.18, 0.24]), np.array([0.33, 0.27])), settle=False)
+print("digest", hashlib.sha256(scene.solver.positions(spawn_order=True).tobytes()).hexdigest(), scene.n)
+"""
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    """Every solver pass is a Jacobi pass (reads a snapshot, writes only its own particle) and the
+    cell sort is stable, so spawning, settling and a sweep give bit-identical particles on one
+    and on two Taichi threads."""
+    import os
+
+    digests = []
+    for threads in ("1", "2"):
+        env = {**os.environ, "SANDSIM_TAICHI_THREADS": threads}
+        r = subprocess.run([sys.executable, "-c", _THREADS_SCRIPT], cwd=ROOT, env=env, capture_output=True,
+                           text=True, timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        digests.append([ln for ln in r.stdout.splitlines() if ln.startswith("digest")][0])
+    assert digests[0] == digests[1]

@@ -78,8 +78,6 @@ def test_sweep_spills_symmetrically(sweep_checks):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known gap: the PBD columns spread too little: runout prefactor about 1.0 "
-                   "instead of 1.6 (the exponent, 0.48, matches the law); see the README")
 def test_column_collapse_runout_law():
     """Lube et al. 2004 / Lajeunesse et al. 2004: (R_inf - R0) / R0 = 1.6 a^0.5 for a > 1.7."""
     checks = V.collapse_checks("sand")

@@ -12,7 +12,7 @@ solver:
   prestab_iterations: 1        # pre-stabilisation iterations per substep
   skin_radii: 0.5              # neighbour-list margin, particle radii
   speed_cap_mps: 1.0           # contact corrections may not speed a particle beyond max(v_pred, cap)
-  damping_per_s: 3.0           # velocity damping of particles in contact, 1/s
+  damping_per_s: 0.0           # extra velocity damping of particles in contact, 1/s (0: PBD inelasticity and friction only)
   sleep_speed_mps: 0.003       # a particle slower than this ...
   sleep_substeps: 24           # ... for this many substeps sleeps
   wake_speed_mps: 0.05         # a touching neighbour faster than this wakes it

@@ -5,15 +5,14 @@ description: rounded river gravel (pea gravel), coarse-grained
 radius_m: 0.0025            # simulated particle radius r, m (real pebbles 2-8 mm radius)
 density_kg_m3: 2650         # quartz/granite grain density
 packing_fraction: 0.62      # rounded grains pack slightly denser than sand
-mu_static: 0.21             # particle-particle (calibrated: lifted-cylinder pile, 26.5 / 29.4 deg on seeds 0 / 1;
-                            # 0.20 gave 22.5 / 27.9, 0.22 gave 29.3-32.3: the slope is this sensitive)
-mu_kinetic: 0.16
+mu_static: 0.1              # particle-particle (calibrated: lifted-cylinder pile, see RESULTS)
+mu_kinetic: 0.07
 ground_mu_static: 0.4
 ground_mu_kinetic: 0.3
 tool_mu_static: 0.3
 tool_mu_kinetic: 0.25
 wall_mu_static: 0.3
 wall_mu_kinetic: 0.2
-shock_k: 2.0                # weaker shock propagation: rounded grains roll and settle flatter
+shock_k: 1.5                # weaker shock propagation: rounded grains roll and settle flatter
 repose_deg: [25.0, 32.0]    # physical angle of repose this file is calibrated to
 repose_source: "rounded gravel 25-32 deg (rounded, smooth grains rest flatter than angular ones): Al-Hashemi & Al-Amoudi 2018, A review on the angle of repose of granular materials, Powder Technology 330:397-417"

@@ -4,8 +4,8 @@ description: dry quartz sand, coarse-grained
 radius_m: 0.0025            # simulated particle radius r, m (real grains 0.1-1 mm)
 density_kg_m3: 2650         # quartz grain density
 packing_fraction: 0.6       # bulk solid fraction of loose-poured dry sand
-mu_static: 0.2              # particle-particle, Macklin et al. 2014 eqs. 23-24 (calibrated: lifted-cylinder pile, 31.5 / 31.8 deg on seeds 0 / 1)
-mu_kinetic: 0.15
+mu_static: 0.12             # particle-particle, Macklin et al. 2014 eqs. 23-24 (calibrated: lifted-cylinder pile, see RESULTS)
+mu_kinetic: 0.09
 ground_mu_static: 0.5       # against the table
 ground_mu_kinetic: 0.4
 tool_mu_static: 0.4         # against the spatula (steel/plastic)

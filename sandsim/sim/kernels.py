@@ -5,11 +5,13 @@ All kernels take ``ti.ndarray`` arguments, so one compiled kernel serves every s
 process (tests build many scenes), and live in this importable module (Hydra's joblib workers
 re-import kernels by module; a kernel defined in ``__main__`` cannot be re-read there).
 
-Per-particle state (``n`` particles, sorted by grid cell, bottom layer first):
+Per-particle state (``n`` particles, sorted by grid cell now and then for memory locality):
 
 * ``x`` committed positions, ``p`` predicted positions x*, ``v`` velocities (m, m/s), ``xb``
-  positions at the last neighbour-list build, ``cnt`` the sleep counter (asleep when
-  ``cnt >= sleep_steps``), ``pid`` the particle's spawn index, ``flag`` per-substep contact flag;
+  positions at the last neighbour-list build, ``xa`` the sleep anchor, ``cnt`` the sleep counter
+  (substeps within reach of the anchor; asleep when ``cnt >= sleep_steps``), ``pid`` the
+  particle's spawn index, ``flag`` per-substep contact flag, ``q`` the snapshot each Jacobi pass
+  reads neighbours from;
 * ``nb[i, s]``/``nnb[i]`` the neighbour list (all particles within ``d + skin``), ``lam[i, s]``
   the penetration of contact ``s`` summed over a substep's iterations (the normal measure of
   position-level friction), ``lams[i, k]`` the same for the shapes (ground, wall, tool, cylinder).
@@ -73,43 +75,55 @@ def _share(zi: ti.f32, zj: ti.f32, k: ti.f32, d: ti.f32, j_asleep: ti.i32) -> ti
 
 
 @ti.func
-def _tool_contact(q: vec3, r: ti.f32, prm: ti.template(), now: ti.i32):
-    """Penetration ``r_eff - dist`` and horizontal push-out normal of a particle against the
-    spatula, a vertical box (blade) of half thickness ``prm[32 + 0]`` along the sweep, half width
-    ``prm[32 + 1]`` across it and height ``prm[32 + 2]`` above its bottom edge.
+def _tool_contact(q: vec3, q0: vec3, r: ti.f32, prm: ti.template()):
+    """Penetration ``r_eff - dist`` and horizontal push-out normal of a particle at ``q`` against
+    the spatula now, a vertical box (blade) of half thickness ``prm[32 + 0]`` along the sweep,
+    half width ``prm[32 + 1]`` across it and height ``prm[32 + 2]`` above its bottom edge.
 
     The push-out direction is horizontal: a sphere whose centre is ``dz`` below the bottom edge
     touches it when its horizontal distance to the blade's footprint is below
     ``sqrt(r^2 - dz^2)``, so the horizontal projection enforces exact non-penetration without
     pressing grains into the table (which would fight the ground constraint).
+
+    A grain whose centre is inside the blade's footprint leaves through the face on the side it
+    was on at the start of the substep (``q0`` against the blade's pose then), not through the
+    nearest face: a grain pressed into the blade by the pile ahead is pushed back out in front,
+    never out behind (which let material leak through a moving blade).
     """
-    o = 6 if now == 1 else 11
-    cx, cy, cz, c, s = prm[16 + o], prm[16 + o + 1], prm[16 + o + 2], prm[16 + o + 3], prm[16 + o + 4]
+    cx, cy, cz, c, s = prm[16 + 6], prm[16 + 7], prm[16 + 8], prm[16 + 9], prm[16 + 10]
     pen = -1.0
     nrm = vec3(0.0, 0.0, 0.0)
     dz = q.z - cz
     if prm[16 + 5] > 0.5 and dz > -r and dz < prm[32 + 2] + r:
+        ht, hw = prm[32 + 0], prm[32 + 1]
         reff = r
         if dz < 0.0:
             reff = ti.sqrt(ti.max(r * r - dz * dz, 0.0))
         dx, dy = q.x - cx, q.y - cy
         lx = c * dx + s * dy
         ly = -s * dx + c * dy
-        ex = ti.abs(lx) - prm[32 + 0]
-        ey = ti.abs(ly) - prm[32 + 1]
-        sx = 1.0 if lx >= 0.0 else -1.0
-        sy = 1.0 if ly >= 0.0 else -1.0
-        dist = 0.0
+        ex = ti.abs(lx) - ht
+        ey = ti.abs(ly) - hw
         nlx, nly = 0.0, 0.0
         if ex > 0.0 or ey > 0.0:
             ox, oy = ti.max(ex, 0.0), ti.max(ey, 0.0)
             dist = ti.sqrt(ox * ox + oy * oy)
-            nlx, nly = sx * ox / dist, sy * oy / dist
-        elif ex > ey:
-            dist, nlx = ex, sx
+            nlx = (1.0 if lx >= 0.0 else -1.0) * ox / dist
+            nly = (1.0 if ly >= 0.0 else -1.0) * oy / dist
+            pen = reff - dist
         else:
-            dist, nly = ey, sy
-        pen = reff - dist
+            px, py, pc, ps = prm[16 + 11], prm[16 + 12], prm[16 + 14], prm[16 + 15]
+            dx0, dy0 = q0.x - px, q0.y - py
+            lx0 = pc * dx0 + ps * dy0
+            ly0 = -ps * dx0 + pc * dy0
+            sx0 = 1.0 if lx0 >= 0.0 else -1.0
+            sy0 = 1.0 if ly0 >= 0.0 else -1.0
+            if ti.abs(lx0) - ht >= ti.abs(ly0) - hw:
+                pen = reff + ht - sx0 * lx
+                nlx = sx0
+            else:
+                pen = reff + hw - sy0 * ly
+                nly = sy0
         nrm = vec3(c * nlx - s * nly, s * nlx + c * nly, 0.0)
     return pen, nrm
 
@@ -124,6 +138,20 @@ def _tool_motion(q: vec3, prm: ti.template()) -> vec3:
     ly = -s * dx + c * dy
     prev = vec3(px + pc * lx - ps * ly, py + ps * lx + pc * ly, q.z - cz + pz)
     return q - prev
+
+
+@ti.func
+def _tool_project(q: vec3, q0: vec3, r: ti.f32, prm: ti.template()) -> vec3:
+    """Project ``q`` out of the kinematic blade (a hard constraint; see :func:`_tool_contact`).
+    A grain whose centre is below the bottom edge (met by a descending blade) is pushed aside at
+    most ``prm[32 + 9]``, which keeps the edge from flicking it sideways at metres per second."""
+    pen, nrm = _tool_contact(q, q0, r, prm)
+    if pen > 0.0:
+        push = pen
+        if q.z < prm[16 + 8]:
+            push = ti.min(pen, prm[32 + 9])
+        q += push * nrm
+    return q
 
 
 @ti.func
@@ -236,20 +264,23 @@ def contact_shares(x: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, act: IA, na: ti.
 
 
 @ti.func
-def _prestabilise(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
-                  wsh: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32, rev: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
+def _prestabilise(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(),
+                  nnb: ti.template(), wsh: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32,
+                  prm: ti.template(), sleep_steps: ti.i32):
     """Pre-stabilisation (Macklin et al. 2014, Sec. 5.2): solve contacts on the current positions
     x and apply the same correction to x and x*, which removes initial overlap without turning it
-    into velocity (spawned or deeply pressed piles do not explode)."""
+    into velocity (spawned or deeply pressed piles do not explode). Neighbours are read from the
+    snapshot ``q`` of x (a Jacobi pass: no write races, independent of order and threads)."""
     r, d, k = prm[0], prm[1], prm[2]
     for kk in range(na):
-        i = act[kk] if rev == 0 else act[na - 1 - kk]
+        i = act[kk]
         if cnt[i] < sleep_steps:
-            xi = x[i]
-            x0 = xi
-            for s in range(nnb[i]):
+            x0 = x[i]
+            xi = x0
+            m = nnb[i]
+            for s in range(m):
                 j = nb[i, s]
-                dv = xi - x[j]
+                dv = xi - q[j]
                 d2 = dv.dot(dv)
                 if d2 < d * d:
                     dist = ti.sqrt(d2)
@@ -263,9 +294,10 @@ def _prestabilise(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: ti
 
 
 @ti.kernel
-def prestabilise(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lams: FA2, act: IA, na: ti.i32, rev: ti.i32, prm: FA,
-                 sleep_steps: ti.i32):
-    _prestabilise(x, p, cnt, nb, nnb, wsh, lams, act, na, rev, prm, sleep_steps)
+def prestabilise(x: V3A, p: V3A, q: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lams: FA2, act: IA, na: ti.i32,
+                 prm: FA, sleep_steps: ti.i32):
+    _snapshot(x, q, act, na)
+    _prestabilise(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps)
 
 
 @ti.func
@@ -276,11 +308,11 @@ def _snapshot(p: ti.template(), q: ti.template(), act: ti.template(), na: ti.i32
 
 
 @ti.func
-def _solve_contacts(p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
-                    wsh: ti.template(), lam: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32, rev: ti.i32, prm: ti.template(),
+def _solve_contacts(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
+                    wsh: ti.template(), lam: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32, prm: ti.template(),
                     sleep_steps: ti.i32):
-    """One contact iteration on x*, in place (Gauss-Seidel order: particles are sorted by cell,
-    bottom layer first, and each contact's correction is applied at once).
+    """One Jacobi contact iteration on x*: neighbours are read from the snapshot ``q``; a
+    particle applies its own contacts one after the other, nearest first.
 
     Contact ``C = |x_i - x_j| - d >= 0`` (Macklin et al. 2014, eq. 21); each particle moves by its
     shock-propagation share of the violation along the normal, writing only its own position (so
@@ -289,13 +321,13 @@ def _solve_contacts(p: ti.template(), q: ti.template(), cnt: ti.template(), nb: 
     """
     r, d, k = prm[0], prm[1], prm[2]
     for kk in range(na):
-        i = act[kk] if rev == 0 else act[na - 1 - kk]
+        i = act[kk]
         if cnt[i] < sleep_steps:
             pi = p[i]
-            for s in range(nnb[i]):
+            m = nnb[i]
+            for s in range(m):
                 j = nb[i, s]
-                pj = q[j]
-                dv = pi - pj
+                dv = pi - q[j]
                 d2 = dv.dot(dv)
                 if d2 < d * d:
                     dist = ti.sqrt(d2)
@@ -305,27 +337,24 @@ def _solve_contacts(p: ti.template(), q: ti.template(), cnt: ti.template(), nb: 
                     c = d - dist
                     pi += wsh[i, s] * c * nrm
                     lam[i, s] = lam[i, s] + c
-            pen, nrm = _tool_contact(pi, r, prm, 1)
-            if pen > 0.0:
-                # a blade moving by delta pushes a grain by about delta per substep; the cap keeps
-                # the edge of a descending blade from flicking grains sideways at metres per second
-                push = ti.min(pen, prm[32 + 9])
-                pi += push * nrm
-                lams[i, 2] = lams[i, 2] + push
+            q1 = _tool_project(pi, x[i], r, prm)
+            lams[i, 2] = lams[i, 2] + (q1 - pi).norm()
+            pi = q1
             pi = _static_shapes(pi, r, prm, lams, i, 1)
             p[i] = pi
 
 
 @ti.kernel
-def solve_contacts(p: V3A, q: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, act: IA, na: ti.i32, rev: ti.i32, prm: FA,
-                   sleep_steps: ti.i32):
-    _solve_contacts(p, q, cnt, nb, nnb, wsh, lam, lams, act, na, rev, prm, sleep_steps)
+def solve_contacts(x: V3A, p: V3A, q: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, act: IA, na: ti.i32,
+                   prm: FA, sleep_steps: ti.i32):
+    _snapshot(p, q, act, na)
+    _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps)
 
 
 @ti.func
-def _friction_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
-                   wsh: ti.template(), lam: ti.template(), lams: ti.template(), flag: ti.template(), act: ti.template(), na: ti.i32, rev: ti.i32,
-                   prm: ti.template(), sleep_steps: ti.i32):
+def _friction_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(),
+                   nnb: ti.template(), wsh: ti.template(), lam: ti.template(), lams: ti.template(), flag: ti.template(),
+                   act: ti.template(), na: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
     """One friction pass after the contact iterations, with each contact's summed penetration as
     the normal measure (Macklin et al. 2014, eqs. 23-24, applied once per substep: friction in
     every iteration locked piles at about 45 degrees in an earlier prototype). Relative motion is
@@ -333,17 +362,18 @@ def _friction_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: t
     motion at the contact point. Clears the accumulators for the next substep."""
     r, d, k = prm[0], prm[1], prm[2]
     for kk in range(na):
-        i = act[kk] if rev == 0 else act[na - 1 - kk]
+        i = act[kk]
         if cnt[i] < sleep_steps:
             pi = p[i]
             xi = x[i]
             touched = 0
-            for s in range(nnb[i]):
+            m = nnb[i]
+            for s in range(m):
                 L = lam[i, s]
                 if L > 0.0:
                     touched = 1
                     j = nb[i, s]
-                    pj = p[j]
+                    pj = q[j]
                     dv = pi - pj
                     dist = dv.norm()
                     if dist > 1e-9:
@@ -371,7 +401,7 @@ def _friction_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: t
             L = lams[i, 2]
             if L > 0.0:  # spatula
                 touched = 1
-                pen, nrm = _tool_contact(pi, r * 1.01, prm, 1)
+                pen, nrm = _tool_contact(pi, xi, r * 1.01, prm)
                 rel = (pi - xi) - _tool_motion(pi, prm)
                 rt = rel - rel.dot(nrm) * nrm
                 pi += _friction(rt, L, prm[7], prm[8], 1.0)
@@ -385,19 +415,25 @@ def _friction_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: t
                 rt = rel - rel.dot(nrm) * nrm
                 pi += _friction(rt, L, prm[9], prm[10], 1.0)
                 lams[i, 3] = 0.0
+            if touched == 1:
+                # friction (the table's above all) must not drag a grain back into the blade: the
+                # kinematic blade wins, the grain slides along with it
+                pi = _static_shapes(_tool_project(pi, xi, r, prm), r, prm, lams, i, 0)
             p[i] = pi
             flag[i] = touched
 
 
 @ti.kernel
-def friction(x: V3A, p: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, flag: IA, act: IA, na: ti.i32, rev: ti.i32, prm: FA,
-             sleep_steps: ti.i32):
-    _friction_pass(x, p, cnt, nb, nnb, wsh, lam, lams, flag, act, na, rev, prm, sleep_steps)
+def friction(x: V3A, p: V3A, q: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, flag: IA, act: IA, na: ti.i32,
+             prm: FA, sleep_steps: ti.i32):
+    _snapshot(p, q, act, na)
+    _friction_pass(x, p, q, cnt, nb, nnb, wsh, lam, lams, flag, act, na, prm, sleep_steps)
 
 
 @ti.func
-def _deep_overlap_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
-                       wsh: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32, rev: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
+def _deep_overlap_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(),
+                       nnb: ti.template(), wsh: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32,
+                       prm: ti.template(), sleep_steps: ti.i32):
     """After friction, remove only the part of an overlap beyond ``prm[11] * d`` (1 % of d).
 
     Static friction against the table resists the horizontal separation of two bottom-layer
@@ -408,12 +444,13 @@ def _deep_overlap_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), n
     r, d = prm[0], prm[1]
     tol = prm[11] * d
     for kk in range(na):
-        i = act[kk] if rev == 0 else act[na - 1 - kk]
+        i = act[kk]
         if cnt[i] < sleep_steps:
             pi = p[i]
             moved = 0
-            for s in range(nnb[i]):
-                dv = pi - p[nb[i, s]]
+            m = nnb[i]
+            for s in range(m):
+                dv = pi - q[nb[i, s]]
                 d2 = dv.dot(dv)
                 if d2 < (d - tol) * (d - tol):
                     dist = ti.sqrt(d2)
@@ -423,13 +460,13 @@ def _deep_overlap_pass(x: ti.template(), p: ti.template(), cnt: ti.template(), n
                     pi += wsh[i, s] * (d - tol - dist) * nrm
                     moved = 1
             if moved == 1:
-                pi = _static_shapes(pi, r, prm, lams, i, 0)
+                pi = _static_shapes(_tool_project(pi, x[i], r, prm), r, prm, lams, i, 0)
                 x[i] = x[i] + pi - p[i]  # as in pre-stabilisation: a positional fix, no velocity
                 p[i] = pi
 
 
 @ti.func
-def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.template(), cnt: ti.template(),
+def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.template(), xa: ti.template(), cnt: ti.template(),
             flag: ti.template(), nb: ti.template(), nnb: ti.template(), act: ti.template(), na: ti.i32,
             n: ti.i32, dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32,
             sleep_steps: ti.i32, prm: ti.template(), out: ti.template()):
@@ -451,12 +488,12 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
     for a in range(5):
         out[a] = 0.0
     for blk in range((na + BLOCK - 1) // BLOCK):
-        vmax, dmax, nbad, nawake, nwoken = 0.0, 0.0, 0, 0, 0
+        vmax, dmax, nbad, nawake = 0.0, 0.0, 0, 0
         for kk in range(blk * BLOCK, ti.min(na, blk * BLOCK + BLOCK)):
             i = act[kk]
             near_tool = 0
             if prm[16 + 5] > 0.5:
-                pen, nrm = _tool_contact(x[i], r + prm[32 + 8], prm, 1)
+                pen, nrm = _tool_contact(x[i], x[i], r + prm[32 + 8], prm)
                 if pen > 0.0:
                     near_tool = 1
             if cnt[i] < sleep_steps:
@@ -478,19 +515,17 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
                 if bad == 1:
                     nbad += 1
                 x[i] = pi
-                if near_tool == 1 or sp >= v_sleep:
+                # sleeping by displacement: a grain that stays within ``v_sleep * sleep_steps * dt``
+                # of its anchor for ``sleep_steps`` substeps (mean speed below v_sleep) sleeps; an
+                # instantaneous-speed test kept grains that jitter in place by 0.01 mm awake
+                if near_tool == 1 or (pi - xa[i]).norm() > v_sleep * dt * sleep_steps:
                     cnt[i] = 0
+                    xa[i] = pi
                 else:
                     cnt[i] = cnt[i] + 1
                 if cnt[i] >= sleep_steps:
                     vn = vec3(0.0, 0.0, 0.0)
                 v[i] = vn
-                if sp > prm[12]:
-                    for s in range(nnb[i]):
-                        j = nb[i, s]
-                        if cnt[j] >= sleep_steps and (pi - x[j]).norm() < 1.05 * d:
-                            cnt[j] = 0
-                            nwoken += 1
                 vmax = ti.max(vmax, sp)
                 dmax = ti.max(dmax, (pi - xb[i]).norm())
                 nawake += 1
@@ -498,13 +533,25 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
         ti.atomic_max(out[1], dmax)
         ti.atomic_add(out[2], ti.cast(nbad, ti.f32))
         ti.atomic_add(out[3], ti.cast(nawake, ti.f32))
+    # waking, after every position is committed (a separate loop: deterministic on any number of
+    # threads; two grains waking the same neighbour both write 0)
+    for blk in range((na + BLOCK - 1) // BLOCK):
+        nwoken = 0
+        for kk in range(blk * BLOCK, ti.min(na, blk * BLOCK + BLOCK)):
+            i = act[kk]
+            if cnt[i] < sleep_steps and v[i].norm() > prm[12]:
+                for s in range(nnb[i]):
+                    j = nb[i, s]
+                    if cnt[j] >= sleep_steps and (x[i] - x[j]).norm() < 1.05 * d:
+                        cnt[j] = 0
+                        nwoken += 1
         ti.atomic_add(out[4], ti.cast(nwoken, ti.f32))
     if prm[16 + 5] > 0.5:  # the moving spatula wakes sleeping grains near it
         for blk in range((n + BLOCK - 1) // BLOCK):
             nw = 0
             for i in range(blk * BLOCK, ti.min(n, blk * BLOCK + BLOCK)):
                 if cnt[i] >= sleep_steps:
-                    pen, nrm = _tool_contact(x[i], r + prm[32 + 8], prm, 1)
+                    pen, nrm = _tool_contact(x[i], x[i], r + prm[32 + 8], prm)
                     if pen > 0.0:
                         cnt[i] = 0
                         nw += 1
@@ -512,9 +559,9 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
 
 
 @ti.kernel
-def update(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, flag: IA, nb: IA2, nnb: IA, act: IA, na: ti.i32, n: ti.i32,
+def update(x: V3A, p: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, flag: IA, nb: IA2, nnb: IA, act: IA, na: ti.i32, n: ti.i32,
            dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, sleep_steps: ti.i32, prm: FA, out: FA):
-    _update(x, p, v, xb, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
+    _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
 
 
 @ti.kernel
@@ -573,23 +620,26 @@ def prefix_sum(count: IA, start: IA, cursor: IA, n_cells: ti.i32):
 
 
 @ti.kernel
-def scatter(cid: IA, cursor: IA, perm: IA, n: ti.i32, x: V3A, p: V3A, v: V3A, cnt: IA, pid: IA,
-            x2: V3A, p2: V3A, v2: V3A, cnt2: IA, pid2: IA):
-    """Reorder all particle state by cell (counting sort), so neighbours sit close in memory and
-    the in-place solve sweeps bottom to top."""
+def scatter(cid: IA, cursor: IA, perm: IA, n: ti.i32, x: V3A, p: V3A, v: V3A, xa: V3A, cnt: IA, pid: IA,
+            x2: V3A, p2: V3A, v2: V3A, xa2: V3A, cnt2: IA, pid2: IA):
+    """Reorder all particle state by cell (stable counting sort), so neighbours sit close in
+    memory."""
+    ti.loop_config(serialize=True)  # a stable sort: the same order on any number of threads
     for i in range(n):
-        perm[i] = ti.atomic_add(cursor[cid[i]], 1)
+        c = cid[i]
+        perm[i] = cursor[c]
+        cursor[c] = cursor[c] + 1
     for i in range(n):
         k = perm[i]
-        x2[k], p2[k], v2[k], cnt2[k], pid2[k] = x[i], p[i], v[i], cnt[i], pid[i]
+        x2[k], p2[k], v2[k], xa2[k], cnt2[k], pid2[k] = x[i], p[i], v[i], xa[i], cnt[i], pid[i]
     for i in range(n):
-        x[i], p[i], v[i], cnt[i], pid[i] = x2[i], p2[i], v2[i], cnt2[i], pid2[i]
+        x[i], p[i], v[i], xa[i], cnt[i], pid[i] = x2[i], p2[i], v2[i], xa2[i], cnt2[i], pid2[i]
 
 
 @ti.kernel
 def collect_active(order: IA, cnt: IA, act: IA, n: ti.i32, sleep_steps: ti.i32, everyone: ti.i32) -> ti.i32:
-    """The active list: awake particles (all with ``everyone``) in cell order, so the in-place
-    iterations sweep bottom to top (serial compaction; a few microseconds per 10k particles)."""
+    """The active list: awake particles (all with ``everyone``) in cell order (memory locality;
+    serial compaction, a few microseconds per 10k particles)."""
     k = 0
     ti.loop_config(serialize=True)
     for q in range(n):
@@ -628,7 +678,19 @@ def neighbours(p: V3A, xb: V3A, start: IA, count: IA, order: IA, act: IA, na: ti
                                 nb[i, k] = j
                                 lam[i, k] = 0.0
                             k += 1
-        nnb[i] = ti.min(k, MAX_NEIGHBOURS)
+        m = ti.min(k, MAX_NEIGHBOURS)
+        # nearest first (insertion sort; ~12 entries): every pass accumulates a particle's contacts
+        # in list order, and an order tied to the grid (cells at -x, -y first) drifted material
+        # towards -x and -y (2-6 cm over a 20 cm sweep); distance order has no preferred direction
+        for a in range(1, m):
+            ja = nb[i, a]
+            da = (pi - p[ja]).norm_sqr()
+            b = a - 1
+            while b >= 0 and (pi - p[nb[i, b]]).norm_sqr() > da:
+                nb[i, b + 1] = nb[i, b]
+                b -= 1
+            nb[i, b + 1] = ja
+        nnb[i] = m
         xb[i] = pi
         bstamp[i] = build
         if ti.cast(k, ti.f32) > out[0]:  # read first: float atomics are slow on the CPU
@@ -639,8 +701,11 @@ def neighbours(p: V3A, xb: V3A, start: IA, count: IA, order: IA, act: IA, na: ti
 @ti.kernel
 def cell_order(cid: IA, cursor: IA, order: IA, n: ti.i32):
     """``order``: particle indices sorted by cell (counting sort, no data moved)."""
+    ti.loop_config(serialize=True)  # a stable sort: the same order on any number of threads
     for i in range(n):
-        order[ti.atomic_add(cursor[cid[i]], 1)] = i
+        c = cid[i]
+        order[cursor[c]] = i
+        cursor[c] = cursor[c] + 1
 
 
 @ti.kernel
@@ -682,25 +747,28 @@ def max_overlap(x: V3A, nb: IA2, nnb: IA, n: ti.i32, d: ti.f32, out: FA):
 
 
 @ti.kernel
-def solve_substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2,
-                  flag: IA, act: IA, na: ti.i32, parity: ti.i32, n: ti.i32, prm: FA, sleep_steps: ti.i32, prestab: ti.template(),
+def solve_substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2,
+                  flag: IA, act: IA, na: ti.i32, n: ti.i32, prm: FA, sleep_steps: ti.i32, prestab: ti.template(),
                   iters: ti.template(), dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, out: FA):
     """Everything of a substep after the prediction and the neighbour-list check, fused into one
     launch (each stage is a top-level parallel loop over the active particles; Python's
     per-launch overhead, ~0.1 ms, is paid once): shares, pre-stabilisation, contact iterations,
     friction, deep-overlap bound, velocity update.
 
-    In-place sweeps in one fixed order drift a pile towards the start of the order (about 2 cm
-    over a settling pile in a first version): the iterations alternate forward and backward
-    through the active list, and the single passes alternate from substep to substep
-    (``parity``), a symmetric Gauss-Seidel."""
+    Every pass is a Jacobi pass: it reads neighbours from a snapshot ``q`` taken before it and
+    writes only its own particle, so the result depends neither on the particle order nor on the
+    number of threads (bit-identical on 1 and 2 CPU threads, tested). In-place (Gauss-Seidel)
+    sweeps, tried first, drifted piles towards the start of the order and raced on several threads."""
     _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps)
     for _ in ti.static(range(prestab)):
-        _prestabilise(x, p, cnt, nb, nnb, wsh, lams, act, na, parity, prm, sleep_steps)
-    for it in ti.static(range(iters)):
+        _snapshot(x, q, act, na)
+        _prestabilise(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps)
+    for _ in ti.static(range(iters)):
         _snapshot(p, q, act, na)
-        _solve_contacts(p, q, cnt, nb, nnb, wsh, lam, lams, act, na, (it + parity) % 2, prm, sleep_steps)
-    _friction_pass(x, p, cnt, nb, nnb, wsh, lam, lams, flag, act, na, parity, prm, sleep_steps)
-    _deep_overlap_pass(x, p, cnt, nb, nnb, wsh, lams, act, na, 1 - parity, prm, sleep_steps)
-    _deep_overlap_pass(x, p, cnt, nb, nnb, wsh, lams, act, na, parity, prm, sleep_steps)  # there and back
-    _update(x, p, v, xb, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
+        _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps)
+    _snapshot(p, q, act, na)
+    _friction_pass(x, p, q, cnt, nb, nnb, wsh, lam, lams, flag, act, na, prm, sleep_steps)
+    for _ in ti.static(range(2)):
+        _snapshot(p, q, act, na)
+        _deep_overlap_pass(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps)
+    _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)

@@ -26,8 +26,8 @@ def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool
     Args:
         arch: one of :data:`ARCHS`.
         cpu_threads: worker threads on the CPU backend (``None``: the environment variable
-            ``SANDSIM_TAICHI_THREADS`` if set, else Taichi's default, all cores). One thread makes
-            the in-place contact passes bit-reproducible; the test suite uses it.
+            ``SANDSIM_TAICHI_THREADS`` if set, else Taichi's default, all cores). Results do not
+            depend on it (Jacobi passes); the test suite uses one thread per xdist worker.
         debug: Taichi's debug mode (bounds checks; slow).
     """
     if arch not in ARCHS:

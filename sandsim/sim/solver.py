@@ -4,18 +4,22 @@ One substep of ``dt`` (Macklin et al. 2014, Alg. 1, with the granular extensions
 
 1. predict ``v += dt g``, ``x* = x + dt v`` (sleeping particles stay);
 2. rebuild the neighbour list if some particle moved more than half the skin since the last
-   build (counting sort by cell over the occupied box, bottom layer first);
+   build (counting sort by cell over the occupied box; each list sorted nearest first);
 3. pre-stabilisation: contacts solved on ``x``, the correction applied to ``x`` and ``x*``;
-4. ``iterations`` in-place contact iterations on ``x*`` with shock-propagation mass scaling, the
-   spatula, then walls and table;
+4. ``iterations`` contact iterations on ``x*`` with shock-propagation mass scaling, the spatula
+   (a hard kinematic constraint), then walls and table;
 5. one friction pass (static/kinetic, eqs. 23-24) using each contact's summed penetration;
-6. ``v = (x* - x) / dt`` with a speed clamp on contact-induced speed-up and contact damping;
-   commit; sleeping and waking.
+6. ``v = (x* - x) / dt`` with a speed clamp on contact-induced speed-up; commit; sleeping
+   (by displacement over a window) and waking.
 
-Why in-place (Gauss-Seidel-like) iterations rather than Jacobi with averaging: in earlier
-prototypes on this machine, Jacobi with averaging could not hold a 40-layer column (7-13%
-overlap), while bottom-to-top in-place updates with shock propagation k = 3 held it and settled
-piles at 30-32 degrees (see the README's simulator section for the measurements of this solver).
+Every pass is a Jacobi pass over particles: neighbours are read from a snapshot taken before the
+pass and each particle writes only itself, so a run is bit-identical on any number of threads and
+independent of the particle order. Within a particle its contacts are applied one after the other
+(nearest first), which converges like Gauss-Seidel for the particle itself. Macklin's averaged
+Jacobi (corrections summed from one start position and divided by the contact count, with SOR)
+was measured and rejected: with averaging (omega 1.5) a 4000-grain pile still crept at 0.3 m/s
+after 6 s; summed without averaging, 645 grains jittered in place at 0.05 m/s (see the README's
+simulator section for the measurements of this solver).
 """
 
 from __future__ import annotations
@@ -49,13 +53,16 @@ class SolverParams:
 
     Attributes:
         substep_hz: substeps per simulated second (dt = 1 / substep_hz).
-        iterations: contact iterations per substep.
+        iterations: contact iterations (Jacobi passes) per substep.
         prestab_iterations: pre-stabilisation iterations per substep.
         skin_radii: neighbour-search margin, in particle radii.
         speed_cap_mps: contact corrections may not speed a particle beyond ``max(v_pred, cap)``.
-        damping_per_s: velocity damping rate of particles in contact (1/s).
-        sleep_speed_mps: below this speed a particle counts towards sleeping.
-        sleep_substeps: substeps below ``sleep_speed_mps`` before it sleeps.
+        damping_per_s: extra velocity damping rate of particles in contact (1/s; 0 by default:
+            PBD's inelastic contacts and friction dissipate enough, and 3/s shortened column
+            collapses by a fifth).
+        sleep_speed_mps: a particle whose mean speed over ``sleep_substeps`` substeps stays below
+            this (it stays within ``sleep_speed_mps * sleep_substeps * dt`` of an anchor) sleeps.
+        sleep_substeps: the length of that window, in substeps.
         wake_speed_mps: a sleeping particle wakes when a touching neighbour is faster.
         tool_wake_m: nothing sleeps within this distance of the active spatula.
         gravity_mps2: gravitational acceleration (along -z).
@@ -70,7 +77,7 @@ class SolverParams:
     prestab_iterations: int = 1
     skin_radii: float = 0.5
     speed_cap_mps: float = 1.0
-    damping_per_s: float = 3.0
+    damping_per_s: float = 0.0
     sleep_speed_mps: float = 3e-3
     sleep_substeps: int = 24
     wake_speed_mps: float = 0.05
@@ -163,8 +170,8 @@ class GranularSolver:
             raise ValueError("GranularSolver.build: capacity must be at least one particle")
         self.capacity = c
         v3 = ti.math.vec3
-        self.x, self.p, self.v, self.xb = (ti.ndarray(v3, c) for _ in range(4))
-        self.x2, self.p2, self.v2 = (ti.ndarray(v3, c) for _ in range(3))
+        self.x, self.p, self.v, self.xb, self.xa = (ti.ndarray(v3, c) for _ in range(5))
+        self.x2, self.p2, self.v2, self.xa2 = (ti.ndarray(v3, c) for _ in range(4))
         self.cnt, self.pid, self.flag, self.cid, self.perm, self.nnb, self.cnt2, self.pid2 = (
             ti.ndarray(ti.i32, c) for _ in range(8))
         self.order, self.act, self.bstamp = (ti.ndarray(ti.i32, c) for _ in range(3))
@@ -258,6 +265,7 @@ class GranularSolver:
         self.x.from_numpy(full)
         self.p.from_numpy(full)
         self.p2.from_numpy(full)  # the iteration snapshot: sleeping particles keep their place in it
+        self.xa.from_numpy(full)  # sleeping anchors
         full[:n] = vel
         self.v.from_numpy(full)
         ids = np.zeros(self.capacity, np.int32)
@@ -326,8 +334,8 @@ class GranularSolver:
         if resort or self.rebuilds % self.RESORT_EVERY == 0:
             # move the particle data into cell order now and then (memory locality); the counts
             # and starts hold for the new order, which is then the identity
-            K.scatter(self.cid, self.cell_cursor, self.perm, self.n, self.x, self.p, self.v, self.cnt, self.pid,
-                      self.x2, self.p2, self.v2, self.cnt2, self.pid2)
+            K.scatter(self.cid, self.cell_cursor, self.perm, self.n, self.x, self.p, self.v, self.xa, self.cnt, self.pid,
+                      self.x2, self.p2, self.v2, self.xa2, self.cnt2, self.pid2)
             K.identity(self.order, self.n)
         else:
             K.cell_order(self.cid, self.cell_cursor, self.order, self.n)
@@ -363,8 +371,8 @@ class GranularSolver:
         # particles need lists of their own
         if self._force_rebuild or self._last_out[4] > 0 or moved + 0.1 * r > 0.5 * pr.skin_radii * r:
             self.rebuild()
-        K.solve_substep(self.x, self.p, self.p2, self.v, self.xb, self.cnt, self.nb, self.nnb, self.wsh, self.lam, self.lams,
-                        self.flag, self.act, self.na, self.substeps % 2, self.n, P, sleep_steps, int(pr.prestab_iterations),
+        K.solve_substep(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.nb, self.nnb, self.wsh, self.lam, self.lams,
+                        self.flag, self.act, self.na, self.n, P, sleep_steps, int(pr.prestab_iterations),
                         int(pr.iterations), dt, pr.speed_cap_mps, math.exp(-pr.damping_per_s * dt),
                         pr.sleep_speed_mps, self.out)
         x0, x1, y0, y1, zmax = self.bounds_m

@@ -155,6 +155,24 @@ def test_sweep_path_lowers_moves_lifts():
     assert np.allclose(yaw, 0.0)
 
 
+def test_sweep_path_keeps_the_whole_blade_inside_the_walls():
+    from sandsim.sim.scene import SpatulaParams, sweep_tool_path
+
+    sp = SpatulaParams(thickness_m=0.005)
+    walls = (0.0, 0.5, 0.0, 0.5)
+    # along the wall at y = 0.01: the 7 cm blade would reach 2.5 cm past it
+    t, pos, yaw = sweep_tool_path(Sweep(np.array([0.0, 0.01]), np.array([0.5, 0.01]), 0.07), sp, 0.02, walls, 0.01)
+    assert pos[1, 1] == pytest.approx(0.035 + 0.01) and pos[1, 0] == pytest.approx(0.0025 + 0.01)
+    assert pos[2, 0] == pytest.approx(0.5 - 0.0025 - 0.01)
+    # diagonal into a corner: every corner of the footprint stays 1 cm inside
+    t, pos, yaw = sweep_tool_path(Sweep(np.array([0.3, 0.3]), np.array([0.5, 0.5]), 0.07), sp, 0.02, walls, 0.01)
+    c, s = math.cos(yaw[0]), math.sin(yaw[0])
+    for lx in (-0.0025, 0.0025):
+        for ly in (-0.035, 0.035):
+            corner = pos[2, :2] + [c * lx - s * ly, s * lx + c * ly]
+            assert np.all(corner <= 0.49 + 1e-9) and np.all(corner >= 0.01 - 1e-9)
+
+
 def test_tool_path_far_from_material_changes_nothing(small_pile):
     before = small_pile.positions()
     t = np.array([0.0, 0.3])

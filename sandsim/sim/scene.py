@@ -71,16 +71,23 @@ def sweep_tool_path(sweep: Sweep, spatula: SpatulaParams, top_z_m: float, walls_
     """The spatula path of a straight sweep: lower at the start, move to the end at
     ``speed_mps``, lift. Returns ``(t_s (T,), position_m (T, 3), yaw_rad (T,))``.
 
-    With ``walls_m = (x0, x1, y0, y1)`` the start and end are kept ``keep_off_m`` inside the
-    walls (a blade driven into a wall would crush the grains in between).
+    With ``walls_m = (x0, x1, y0, y1)`` the start and end are moved inside the walls so that the
+    whole blade footprint (``spatula.thickness_m`` along the sweep, ``sweep.width_m`` across,
+    at the sweep's yaw) keeps ``keep_off_m`` from every wall: a blade driven into a wall, or run
+    along one with its side beyond it, would crush the grains in between.
     """
     d = sweep.direction
     yaw = math.atan2(d[1], d[0])
     s = np.array(sweep.start_m, float) - spatula.approach_m * d
     e = np.array(sweep.end_m, float) + spatula.approach_m * d
     if walls_m is not None:
-        lo = np.array([walls_m[0], walls_m[2]]) + keep_off_m
-        hi = np.array([walls_m[1], walls_m[3]]) - keep_off_m
+        c, sn = abs(math.cos(yaw)), abs(math.sin(yaw))
+        half = np.array([c * spatula.thickness_m / 2 + sn * sweep.width_m / 2,
+                         sn * spatula.thickness_m / 2 + c * sweep.width_m / 2]) + keep_off_m
+        lo = np.array([walls_m[0], walls_m[2]]) + half
+        hi = np.array([walls_m[1], walls_m[3]]) - half
+        mid = (lo + hi) / 2
+        lo, hi = np.minimum(lo, mid), np.maximum(hi, mid)  # a workspace narrower than the blade
         s, e = np.clip(s, lo, hi), np.clip(e, lo, hi)
     z_lo = spatula.clearance_m
     z_hi = max(top_z_m + spatula.lift_height_m, z_lo + 0.01)
@@ -290,7 +297,7 @@ class Scene:
         top = float(self.solver.positions()[:, 2].max() + self.material.radius_m) if self.n else 0.0
         walls = self.grid.extent_m if self.walls else None
         t, pos, yaw = sweep_tool_path(sweep, self.spatula, top, walls,
-                                      keep_off_m=self.spatula.thickness_m / 2 + 2 * self.material.diameter_m)
+                                      keep_off_m=2 * self.material.diameter_m)
         self._width_m = sweep.width_m
         try:
             return self.execute_tool_path(t, pos, yaw, settle)

@@ -92,7 +92,7 @@ def stage_breakdown(scene, steps: int = 100) -> dict:
         for _ in range(pr.iterations):
             t("solve", lambda: K.solve_contacts(s.x, s.p, s.p2, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, *a, P, big))
         t("friction", lambda: K.friction(s.x, s.p, s.p2, s.cnt, s.nb, s.nnb, s.wsh, s.lam, s.lams, s.flag, *a, P, big))
-        t("update", lambda: K.update(s.x, s.p, s.v, s.xb, s.xa, s.cnt, s.wk, s.flag, s.nb, s.nnb, *a, s.n, dt, pr.speed_cap_mps,
+        t("update", lambda: K.update(s.x, s.p, s.v, s.xb, s.xa, s.cnt, s.flag, s.nb, s.nnb, *a, s.n, dt, pr.speed_cap_mps,
                                      1.0, pr.sleep_speed_mps, big, P, s.out))
     return {k: 1e3 * v / steps for k, v in acc.items()}
 

@@ -467,7 +467,6 @@ def _deep_overlap_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt
 
 @ti.func
 def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.template(), xa: ti.template(), cnt: ti.template(),
-            wk: ti.template(),
             flag: ti.template(), nb: ti.template(), nnb: ti.template(), act: ti.template(), na: ti.i32,
             n: ti.i32, dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32,
             sleep_steps: ti.i32, prm: ti.template(), out: ti.template()):
@@ -477,10 +476,9 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
       ``max(|v_predicted|, vcap)`` (deep overlaps otherwise turn into 5-15 m/s ejections), while
       free flight is untouched;
     * damping ``v *= damp`` for particles in contact;
-    * sleeping: a particle that stays within ``v_sleep * sleep_steps * dt`` of its anchor for
-      ``sleep_steps`` substeps sleeps (immovable until woken); an awake particle wakes the
-      sleeping grains it touches when it is faster than ``prm[12]`` or overlaps them by more than
-      twice the overlap tolerance, and nothing sleeps within the wake distance of a moving spatula.
+    * sleeping: a particle slower than ``v_sleep`` for ``sleep_steps`` substeps sleeps (immovable
+      until woken); an awake particle faster than ``prm[12]`` wakes the sleeping grains it
+      touches, and nothing sleeps within the wake distance of a moving spatula.
 
     ``out``: 0 max speed, 1 max distance from the last neighbour build, 2 count of non-finite or
     escaped particles, 3 awake particles, 4 particles woken (their lists need a rebuild).
@@ -535,42 +533,35 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
         ti.atomic_max(out[1], dmax)
         ti.atomic_add(out[2], ti.cast(nbad, ti.f32))
         ti.atomic_add(out[3], ti.cast(nawake, ti.f32))
-    # waking, after every position is committed, in two loops so that the result does not depend on
-    # the threads: marks first (only 1s are written), then the marked grains wake. A sleeping grain
-    # wakes when an awake one touching it is faster than prm[12], or overlaps it by more than twice
-    # the overlap tolerance (a grain caught between two sleeping ones cannot get out on its own; at
-    # once the tolerance, pairs the overlap bound leaves at 1.0-1.2 % kept waking each other)
-    tol = 2.0 * prm[11] * d
-    for kk in range(na):
-        i = act[kk]
-        if cnt[i] < sleep_steps:
-            fast = v[i].norm() > prm[12]
-            for s in range(nnb[i]):
-                j = nb[i, s]
-                if cnt[j] >= sleep_steps:
-                    dist = (x[i] - x[j]).norm()
-                    if (fast and dist < 1.05 * d) or dist < d - tol:
-                        wk[j] = 1
-    tool_on = prm[16 + 5] > 0.5
-    for blk in range((n + BLOCK - 1) // BLOCK):
-        nw = 0
-        for i in range(blk * BLOCK, ti.min(n, blk * BLOCK + BLOCK)):
-            if cnt[i] >= sleep_steps:
-                wake = wk[i] == 1
-                if tool_on and not wake:  # the moving spatula wakes sleeping grains near it
+    # waking, after every position is committed (a separate loop: deterministic on any number of
+    # threads; two grains waking the same neighbour both write 0)
+    for blk in range((na + BLOCK - 1) // BLOCK):
+        nwoken = 0
+        for kk in range(blk * BLOCK, ti.min(na, blk * BLOCK + BLOCK)):
+            i = act[kk]
+            if cnt[i] < sleep_steps and v[i].norm() > prm[12]:
+                for s in range(nnb[i]):
+                    j = nb[i, s]
+                    if cnt[j] >= sleep_steps and (x[i] - x[j]).norm() < 1.05 * d:
+                        cnt[j] = 0
+                        nwoken += 1
+        ti.atomic_add(out[4], ti.cast(nwoken, ti.f32))
+    if prm[16 + 5] > 0.5:  # the moving spatula wakes sleeping grains near it
+        for blk in range((n + BLOCK - 1) // BLOCK):
+            nw = 0
+            for i in range(blk * BLOCK, ti.min(n, blk * BLOCK + BLOCK)):
+                if cnt[i] >= sleep_steps:
                     pen, nrm = _tool_contact(x[i], x[i], r + prm[32 + 8], prm)
-                    wake = pen > 0.0
-                if wake:
-                    cnt[i] = 0
-                    nw += 1
-            wk[i] = 0
-        ti.atomic_add(out[4], ti.cast(nw, ti.f32))
+                    if pen > 0.0:
+                        cnt[i] = 0
+                        nw += 1
+            ti.atomic_add(out[4], ti.cast(nw, ti.f32))
 
 
 @ti.kernel
-def update(x: V3A, p: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, wk: IA, flag: IA, nb: IA2, nnb: IA, act: IA, na: ti.i32, n: ti.i32,
+def update(x: V3A, p: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, flag: IA, nb: IA2, nnb: IA, act: IA, na: ti.i32, n: ti.i32,
            dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, sleep_steps: ti.i32, prm: FA, out: FA):
-    _update(x, p, v, xb, xa, cnt, wk, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
+    _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
 
 
 @ti.kernel
@@ -756,7 +747,7 @@ def max_overlap(x: V3A, nb: IA2, nnb: IA, n: ti.i32, d: ti.f32, out: FA):
 
 
 @ti.kernel
-def solve_substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, wk: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2,
+def solve_substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2,
                   flag: IA, act: IA, na: ti.i32, n: ti.i32, prm: FA, sleep_steps: ti.i32, prestab: ti.template(),
                   iters: ti.template(), dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, out: FA):
     """Everything of a substep after the prediction and the neighbour-list check, fused into one
@@ -780,4 +771,4 @@ def solve_substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, wk:
     for _ in ti.static(range(2)):
         _snapshot(p, q, act, na)
         _deep_overlap_pass(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps)
-    _update(x, p, v, xb, xa, cnt, wk, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
+    _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)

@@ -174,8 +174,7 @@ class GranularSolver:
         self.x2, self.p2, self.v2, self.xa2 = (ti.ndarray(v3, c) for _ in range(4))
         self.cnt, self.pid, self.flag, self.cid, self.perm, self.nnb, self.cnt2, self.pid2 = (
             ti.ndarray(ti.i32, c) for _ in range(8))
-        self.order, self.act, self.bstamp, self.wk = (ti.ndarray(ti.i32, c) for _ in range(4))
-        self.wk.fill(0)
+        self.order, self.act, self.bstamp = (ti.ndarray(ti.i32, c) for _ in range(3))
         self.bstamp.fill(-1)
         self.na = 0
         self.build_id = 0
@@ -372,7 +371,7 @@ class GranularSolver:
         # particles need lists of their own
         if self._force_rebuild or self._last_out[4] > 0 or moved + 0.1 * r > 0.5 * pr.skin_radii * r:
             self.rebuild()
-        K.solve_substep(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.wk, self.nb, self.nnb, self.wsh, self.lam, self.lams,
+        K.solve_substep(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.nb, self.nnb, self.wsh, self.lam, self.lams,
                         self.flag, self.act, self.na, self.n, P, sleep_steps, int(pr.prestab_iterations),
                         int(pr.iterations), dt, pr.speed_cap_mps, math.exp(-pr.damping_per_s * dt),
                         pr.sleep_speed_mps, self.out)

@@ -2,7 +2,10 @@
 pile, a per-stage breakdown, and (with ``--episode``) the wall time of the default 50-sweep letter
 episode. Prints a Markdown block for benchmarks/RESULTS.md ("Simulator" section).
 
-    .venv/bin/python benchmarks/bench_sim.py [--particles 10000] [--seconds 0.5] [--episode]
+    .venv/bin/python benchmarks/bench_sim.py [--particles 10000] [--seconds 0.5] [--episode] [--profile]
+
+``--profile`` runs Taichi's kernel profiler over the all-awake run and prints the parallel loops
+that take the most time (``solve_substep_..._kernel_N``: the N-th loop of the fused substep).
 
 Particle-iterations = particles x contact iterations x substeps (the main solve; the
 pre-stabilisation and friction passes come on top and are included in the wall time).
@@ -113,14 +116,24 @@ def main() -> None:
     ap.add_argument("--particles", type=int, default=10000)
     ap.add_argument("--seconds", type=float, default=0.5)
     ap.add_argument("--episode", action="store_true", help="also time the default 50-sweep letter episode")
+    ap.add_argument("--profile", action="store_true", help="Taichi kernel profiler over the all-awake run")
     args = ap.parse_args()
     from sandsim.sim import ensure_taichi
 
-    ensure_taichi("cpu")
+    ensure_taichi("cpu", kernel_profiler=args.profile)
     load0 = os.getloadavg()
     scene = settled_scene(args.particles)
     print(f"settled {scene.n} particles, {scene.solver.max_neighbours} max neighbours", flush=True)
+    if args.profile:
+        import taichi as ti
+
+        ti.profiler.clear_kernel_profiler_info()
     awake = timed_run(scene, args.seconds, sleeping=False)
+    if args.profile:
+        import taichi as ti
+
+        print("Kernel profiler, all-awake run:", flush=True)
+        ti.profiler.print_kernel_profiler_info("count")
     stages = stage_breakdown(scene)
     scene = settled_scene(args.particles)
     asleep = timed_run(scene, args.seconds, sleeping=True)

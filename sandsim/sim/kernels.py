@@ -664,6 +664,9 @@ def neighbours(p: V3A, xb: V3A, start: IA, count: IA, order: IA, act: IA, na: ti
         i = act[kk]
         pi = p[i]
         c = _cell(pi, org, inv_cell, dims)
+        # collected into local arrays with their squared distances, sorted there, written once
+        ids = ti.Vector([0] * MAX_NEIGHBOURS, dt=ti.i32)
+        keys = ti.Vector([0.0] * MAX_NEIGHBOURS, dt=ti.f32)
         k = 0
         for a, b, e in ti.static(ti.ndrange((-1, 2), (-1, 2), (-1, 2))):
             cc = c + ti.math.ivec3(a, b, e)
@@ -673,23 +676,30 @@ def neighbours(p: V3A, xb: V3A, start: IA, count: IA, order: IA, act: IA, na: ti
                     j = order[q]
                     if j != i:
                         dv = pi - p[j]
-                        if dv.dot(dv) < r2:
+                        d2 = dv.norm_sqr()
+                        if d2 < r2:
                             if k < MAX_NEIGHBOURS:
-                                nb[i, k] = j
-                                lam[i, k] = 0.0
+                                ids[k] = j
+                                keys[k] = d2
                             k += 1
         m = ti.min(k, MAX_NEIGHBOURS)
-        # nearest first (insertion sort; ~12 entries): every pass accumulates a particle's contacts
-        # in list order, and an order tied to the grid (cells at -x, -y first) drifted material
-        # towards -x and -y (2-6 cm over a 20 cm sweep); distance order has no preferred direction
+        # nearest first (stable insertion sort; ~12 entries): every pass accumulates a particle's
+        # contacts in list order, and an order tied to the grid (cells at -x, -y first) drifted
+        # material towards -x and -y (2-6 cm over a 20 cm sweep); distance order has no preferred
+        # direction
         for a in range(1, m):
-            ja = nb[i, a]
-            da = (pi - p[ja]).norm_sqr()
+            ja = ids[a]
+            da = keys[a]
             b = a - 1
-            while b >= 0 and (pi - p[nb[i, b]]).norm_sqr() > da:
-                nb[i, b + 1] = nb[i, b]
+            while b >= 0 and keys[b] > da:
+                ids[b + 1] = ids[b]
+                keys[b + 1] = keys[b]
                 b -= 1
-            nb[i, b + 1] = ja
+            ids[b + 1] = ja
+            keys[b + 1] = da
+        for a in range(m):
+            nb[i, a] = ids[a]
+            lam[i, a] = 0.0
         nnb[i] = m
         xb[i] = pi
         bstamp[i] = build

@@ -20,7 +20,8 @@ ARCHS = ("cpu", "cuda", "vulkan", "auto")
 _state: dict = {"arch": None, "threads": None}
 
 
-def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool = False) -> str:
+def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool = False,
+                  kernel_profiler: bool = False) -> str:
     """Initialise Taichi once for this process; returns the architecture name in use.
 
     Args:
@@ -29,6 +30,8 @@ def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool
             ``SANDSIM_TAICHI_THREADS`` if set, else Taichi's default, all cores). Results do not
             depend on it (Jacobi passes); the test suite uses one thread per xdist worker.
         debug: Taichi's debug mode (bounds checks; slow).
+        kernel_profiler: Taichi's kernel profiler (per parallel loop times; benchmarks/bench_sim.py
+            --profile).
     """
     if arch not in ARCHS:
         raise ValueError(f"backend.arch={arch!r} is not a Taichi architecture; valid: {', '.join(ARCHS)}")
@@ -41,7 +44,7 @@ def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool
 
     target = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "auto": ti.gpu}[arch]
     kwargs = dict(arch=target, default_fp=ti.f32, default_ip=ti.i32, debug=debug,
-                  offline_cache=True, log_level=ti.WARN)
+                  offline_cache=True, log_level=ti.WARN, kernel_profiler=kernel_profiler)
     if cpu_threads is None and os.environ.get("SANDSIM_TAICHI_THREADS"):
         cpu_threads = int(os.environ["SANDSIM_TAICHI_THREADS"])
     if cpu_threads:

@@ -8,7 +8,7 @@ The checks (the tests in ``tests/test_sim_physics.py`` call the same functions):
   maximum speed under 1e-3 m/s and its height map moving under 1 mm over 1 s, and its angle of
   repose (from the 2 cm height map) inside the material's documented range;
 * free fall against ``z0 - g t^2 / 2``;
-* axisymmetric column collapse over aspect ratios 2-6: the fitted runout law
+* axisymmetric column collapse over aspect ratios 2-6 (median fit over seeds 0-2): the fitted runout law
   ``(R_inf - R0) / R0 = c a^e`` has ``e = 0.5 +- 0.15`` and ``c`` within 30 % of 1.6 (Lube et al.
   2004, J. Fluid Mech. 508; Lajeunesse et al. 2004, Phys. Fluids 16);
 * a sweep through a settled pile moves material along its direction and conserves the sensed
@@ -153,17 +153,28 @@ def column_collapse(material="sand", aspect: float = 3.0, radius_m: float = 0.04
             "n": n}
 
 
-def collapse_checks(material="sand", aspects=(2.0, 3.0, 4.5, 6.0), radius_m: float = 0.04) -> list[Check]:
+def collapse_checks(material="sand", aspects=(2.0, 3.0, 4.5, 6.0), radius_m: float = 0.04,
+                    seeds=(0, 1, 2)) -> list[Check]:
+    """The runout law fitted per seed (``len(aspects)`` columns each, packed from the seed's
+    random jitter); the checks take the median exponent and prefactor over the seeds (a single
+    seed's fit moved by 0.16 in the prefactor from seed to seed)."""
     from sandsim.sim.analysis import fit_power_law
 
-    runs = [column_collapse(material, a, radius_m) for a in aspects]
-    a = np.array([r["aspect"] for r in runs])
-    y = np.array([r["runout"] for r in runs])
-    c, e = fit_power_law(a, y)
-    detail = {"aspects": a.round(2).tolist(), "runouts": y.round(3).tolist()}
-    return [Check("column collapse runout exponent", e, "0.5 +- 0.15 (Lube 2004; Lajeunesse 2004)",
+    fits, detail = [], {}
+    for seed in seeds:
+        runs = [column_collapse(material, a, radius_m, seed=seed) for a in aspects]
+        a = np.array([r["aspect"] for r in runs])
+        y = np.array([r["runout"] for r in runs])
+        c, e = fit_power_law(a, y)
+        fits.append((c, e))
+        detail[f"seed {seed}"] = {"aspects": a.round(2).tolist(), "runouts": y.round(3).tolist(),
+                                  "prefactor": round(c, 3), "exponent": round(e, 3)}
+    c = float(np.median([f[0] for f in fits]))
+    e = float(np.median([f[1] for f in fits]))
+    n = f"median of {len(fits)} seeds"
+    return [Check(f"column collapse runout exponent ({n})", e, "0.5 +- 0.15 (Lube 2004; Lajeunesse 2004)",
                   abs(e - 0.5) <= 0.15, detail),
-            Check("column collapse runout prefactor", c, "1.6 +- 30%", abs(c - 1.6) <= 0.3 * 1.6, detail)]
+            Check(f"column collapse runout prefactor ({n})", c, "1.6 +- 30%", abs(c - 1.6) <= 0.3 * 1.6, detail)]
 
 
 def sweep_checks(material="sand", seed: int = 0) -> list[Check]:

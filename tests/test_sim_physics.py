@@ -80,13 +80,6 @@ def test_sweep_spills_symmetrically(sweep_checks):
 @pytest.mark.slow
 def test_column_collapse_runout_law():
     """Lube et al. 2004 / Lajeunesse et al. 2004: (R_inf - R0) / R0 = 1.6 a^0.5 for a > 1.7, fitted
-    per seed and taken as the median over seeds 0-2. The exponent must match; the prefactor is a
-    known gap (median 1.10 = 1.16 / 1.00 / 1.10 against 1.6 +- 30 %, i.e. >= 1.12): the test
-    xfails on it and fails outright once the prefactor passes, so that this note gets removed."""
-    checks = {c.name.split(" (")[0]: c for c in V.collapse_checks("sand")}
-    e = checks["column collapse runout exponent"]
-    assert e.passed, (e.row(), e.detail)
-    c = checks["column collapse runout prefactor"]
-    if c.passed:
-        pytest.fail(f"the runout prefactor passes now ({c.row()}): remove the known-gap xfail and the README note")
-    pytest.xfail(f"known gap, see the README: {c.row()}")
+    per seed and taken as the median over seeds 0-2 (exponent 0.5 +- 0.15, prefactor 1.6 +- 30 %)."""
+    for c in V.collapse_checks("sand"):
+        assert c.passed, (c.row(), c.detail)

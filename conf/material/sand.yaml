@@ -6,8 +6,8 @@ density_kg_m3: 2650         # quartz grain density
 packing_fraction: 0.6       # bulk solid fraction of loose-poured dry sand
 mu_static: 0.12             # particle-particle, Macklin et al. 2014 eqs. 23-24 (calibrated: lifted-cylinder pile, see RESULTS)
 mu_kinetic: 0.09
-ground_mu_static: 0.5       # against the table
-ground_mu_kinetic: 0.4
+ground_mu_static: 0.3       # against the table (0.5 / 0.4 made columns spread too little: runout prefactor 1.10 vs 1.6)
+ground_mu_kinetic: 0.25
 tool_mu_static: 0.4         # against the spatula (steel/plastic)
 tool_mu_kinetic: 0.3
 wall_mu_static: 0.3

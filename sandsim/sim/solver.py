@@ -13,8 +13,8 @@ One substep of ``dt`` (Macklin et al. 2014, Alg. 1, with the granular extensions
    (by displacement over a window) and waking.
 
 Every pass is a Jacobi pass over particles: neighbours are read from a snapshot taken before the
-pass and each particle writes only itself, so a run is bit-identical on any number of threads and
-independent of the particle order. Within a particle its contacts are applied one after the other
+pass and each particle writes only itself, so a run does not depend on the number of threads
+(bit-identical on 1 and 2, tested) nor on the particle order. Within a particle its contacts are applied one after the other
 (nearest first), which converges like Gauss-Seidel for the particle itself. Macklin's averaged
 Jacobi (corrections summed from one start position and divided by the contact count, with SOR)
 was measured and rejected: with averaging (omega 1.5) a 4000-grain pile still crept at 0.3 m/s

@@ -5,7 +5,8 @@ episode. Prints a Markdown block for benchmarks/RESULTS.md ("Simulator" section)
     .venv/bin/python benchmarks/bench_sim.py [--particles 10000] [--seconds 0.5] [--episode] [--profile]
 
 ``--profile`` runs Taichi's kernel profiler over the all-awake run and prints the parallel loops
-that take the most time (``solve_substep_..._kernel_N``: the N-th loop of the fused substep).
+that take the most time (``substep_..._kernel_N``: the N-th loop of the fused substep; with serial
+loops consecutive loops merge into one ``..._serial`` task).
 
 Particle-iterations = particles x contact iterations x substeps (the main solve; the
 pre-stabilisation and friction passes come on top and are included in the wall time).
@@ -38,28 +39,35 @@ def settled_scene(n_particles: int, seed: int = 0):
     return scene
 
 
-def timed_run(scene, seconds: float, sleeping: bool) -> dict:
+def timed_run(scene, seconds: float, sleeping: bool, serial: bool = False) -> dict:
+    """Substeps for ``seconds`` of simulated time after waking every grain; ``serial``: every loop
+    serial (as on one thread), else the heavy passes run parallel above the solver's threshold."""
     import taichi as ti
 
     solver = scene.solver
+    solver.PARALLEL_MIN_ACTIVE = 1 << 30 if serial else type(solver).PARALLEL_MIN_ACTIVE
     solver.params.sleeping = sleeping
     solver.wake_all()
     steps = int(round(seconds * solver.params.substep_hz))
-    for _ in range(20):  # warm-up (compilation, caches)
+    for _ in range(40):  # warm-up (compilation of every kernel variant, caches)
         solver.substep()
     ti.sync()
     r0 = solver.rebuilds
     t0 = time.perf_counter()
+    c0 = os.times()
     awake = 0
     for _ in range(steps):
         awake += solver.substep()["awake"]
     ti.sync()
     wall = time.perf_counter() - t0
+    c1 = os.times()
+    del solver.PARALLEL_MIN_ACTIVE
     it = solver.params.iterations
     return {"wall_s": wall, "sim_s": steps * solver.params.dt_s, "substeps": steps,
             "pit_per_s": solver.n * it * steps / wall, "awake_pit_per_s": awake * it / wall,
             "rtf": steps * solver.params.dt_s / wall, "ms_per_substep": 1e3 * wall / steps,
-            "rebuilds_per_substep": (solver.rebuilds - r0) / steps, "awake_mean": awake / steps}
+            "rebuilds_per_substep": (solver.rebuilds - r0) / steps, "awake_mean": awake / steps,
+            "cores_used": (c1.user - c0.user + c1.system - c0.system) / wall}
 
 
 def stage_breakdown(scene, steps: int = 100) -> dict:
@@ -72,7 +80,7 @@ def stage_breakdown(scene, steps: int = 100) -> dict:
     pr = s.params
     pr.sleeping = False
     s.wake_all()
-    P = s.prm
+    P = s._prm  # read in place on the CPU
     dt = pr.dt_s
     big = 1 << 30
     acc = {"predict": 0.0, "rebuild": 0.0, "shares": 0.0, "prestabilise": 0.0, "solve": 0.0, "friction": 0.0, "update": 0.0}
@@ -87,7 +95,7 @@ def stage_breakdown(scene, steps: int = 100) -> dict:
 
     for _ in range(steps):
         t("predict", lambda: K.predict(s.x, s.p, s.v, s.xb, s.cnt, s.bstamp, s.act, s.na, dt, pr.gravity_mps2, big,
-                                       s.build_id))
+                                       s.build_id, True))
         t("rebuild", s.rebuild)
         a = (s.act, s.na)
         t("shares", lambda: K.contact_shares(s.x, s.cnt, s.nb, s.nnb, s.wsh, *a, P, big))
@@ -129,6 +137,7 @@ def main() -> None:
 
         ti.profiler.clear_kernel_profiler_info()
     awake = timed_run(scene, args.seconds, sleeping=False)
+    awake_serial = timed_run(scene, args.seconds, sleeping=False, serial=True)
     if args.profile:
         import taichi as ti
 
@@ -138,21 +147,28 @@ def main() -> None:
     scene = settled_scene(args.particles)
     asleep = timed_run(scene, args.seconds, sleeping=True)
     p = scene.params
+    from sandsim.sim.runtime import cpu_threads
+
+    threads = cpu_threads()
     lines = [
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Taichi CPU backend; "
         f"load average before {load0[0]:.2f} (machine shared with other engineers).",
         f"Scene: settled blob1 pile of {scene.n} sand particles (r = {scene.material.radius_m * 1e3:.1f} mm), "
         f"{p.substep_hz:g} Hz substeps x {p.iterations} iterations (+{p.prestab_iterations} pre-stabilisation, 1 friction pass).",
         "",
-        "| mode | ms / substep | particle-iterations / s | real-time factor | rebuilds / substep |",
-        "|---|---|---|---|---|",
-        f"| all awake (sleeping off) | {awake['ms_per_substep']:.2f} | {awake['pit_per_s'] / 1e6:.1f} M | "
-        f"{awake['rtf']:.2f} | {awake['rebuilds_per_substep']:.2f} |",
+        "| mode | ms / substep | particle-iterations / s | real-time factor | rebuilds / substep | cores used |",
+        "|---|---|---|---|---|---|",
+        f"| all awake (sleeping off), {threads} threads | {awake['ms_per_substep']:.2f} | {awake['pit_per_s'] / 1e6:.1f} M | "
+        f"{awake['rtf']:.2f} | {awake['rebuilds_per_substep']:.2f} | {awake['cores_used']:.2f} |",
+        f"| all awake (sleeping off), serial loops | {awake_serial['ms_per_substep']:.2f} | "
+        f"{awake_serial['pit_per_s'] / 1e6:.1f} M | {awake_serial['rtf']:.2f} | "
+        f"{awake_serial['rebuilds_per_substep']:.2f} | {awake_serial['cores_used']:.2f} |",
         f"| resting pile, sleeping on | {asleep['ms_per_substep']:.2f} | {asleep['pit_per_s'] / 1e6:.1f} M (nominal) | "
-        f"{asleep['rtf']:.2f} | {asleep['rebuilds_per_substep']:.2f} |",
+        f"{asleep['rtf']:.2f} | {asleep['rebuilds_per_substep']:.2f} | {asleep['cores_used']:.2f} |",
         "",
         "Stages, all awake, ms per substep: " + ", ".join(f"{k} {v:.2f}" for k, v in stages.items())
-        + " (rebuild forced every substep here).",
+        + " (each stage its own launch, synchronised, so launch costs are included; rebuild forced every"
+          " substep here).",
     ]
     if args.episode:
         wall, line = episode_wall_s()

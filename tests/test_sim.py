@@ -226,6 +226,8 @@ import hashlib, numpy as np
 from planners.heightmap import Sweep
 from sandsim.inits import InitialDistribution
 from sandsim.sim import Scene
+from sandsim.sim.solver import GranularSolver
+GranularSolver.PARALLEL_MIN_ACTIVE = 0  # on several threads the passes run as parallel loops
 scene = Scene("sand")
 scene.spawn(InitialDistribution("blob1", seed=2, pile_radius_m=0.05, jitter_m=0.0), 1.5e-4, np.random.default_rng(5))
 scene.execute_sweep(Sweep(np.array([0.18, 0.24]), np.array([0.33, 0.27])), settle=False)
@@ -236,7 +238,7 @@ print("digest", hashlib.sha256(scene.solver.positions(spawn_order=True).tobytes(
 def test_results_do_not_depend_on_the_thread_count():
     """Every solver pass is a Jacobi pass (reads a snapshot, writes only its own particle) and the
     cell sort is stable, so spawning, settling and a sweep give bit-identical particles on one
-    and on two Taichi threads."""
+    Taichi thread (serial loops) and on two (parallel loops)."""
     import os
 
     digests = []
@@ -247,3 +249,37 @@ def test_results_do_not_depend_on_the_thread_count():
         assert r.returncode == 0, r.stderr[-2000:]
         digests.append([ln for ln in r.stdout.splitlines() if ln.startswith("digest")][0])
     assert digests[0] == digests[1]
+
+
+@pytest.mark.parametrize("box", [((0.1, 0.15, 0.003), (0.2, 0.25, 0.07)),    # a dense cloud
+                                 ((0.0, 0.0, 0.003), (0.5, 0.5, 0.59))])      # the grid needs larger cells
+def test_neighbour_lists_match_brute_force(box):
+    """After a rebuild every particle lists exactly the particles within ``d + skin`` of it
+    (brute force with a k-d tree), nearest first; also when the occupied box would need more
+    than ``MAX_GRID_CELLS`` cells of the list radius."""
+    from sandsim.sim import ensure_taichi
+    from sandsim.sim.materials import load_material
+    from sandsim.sim.solver import GranularSolver
+
+    ensure_taichi("cpu")
+    mat = load_material("sand")
+    solver = GranularSolver(mat, bounds_m=(0.0, 0.5, 0.0, 0.5, 0.6)).build(3000)
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(*box, (3000, 3)).astype(np.float32)
+    pos[:1000] = pos[0] + rng.uniform(-0.02, 0.02, (1000, 3))  # a dense clump inside the sparse cloud
+    pos[:1000, 2] = np.clip(pos[:1000, 2], 0.003, 0.5)
+    pos = pos[np.argsort(rng.random(len(pos)))]
+    solver.set_particles(pos)
+    solver.rebuild(everyone=True)
+    x = solver.positions()
+    nb, nnb = solver.nb.to_numpy(), solver.nnb.to_numpy()
+    radius = (2 + solver.params.skin_radii) * mat.radius_m
+    tree = cKDTree(x)
+    assert solver.max_neighbours <= nb.shape[1]
+    for i in range(len(x)):
+        mine = nb[i, : nnb[i]]
+        want = set(tree.query_ball_point(x[i], radius * (1 - 1e-5))) - {i}
+        near_edge = set(tree.query_ball_point(x[i], radius * (1 + 1e-5))) - {i}
+        assert want <= set(mine) <= near_edge, i
+        d2 = ((x[mine] - x[i]) ** 2).sum(axis=1)
+        assert np.all(np.diff(d2) >= -1e-12), i

@@ -8,8 +8,9 @@ z_max_m: 0.6                   # domain height; a particle above it (or NaN) sto
 initial_settle_s: 4.0          # at most this long to let the spawned distribution settle, s
 solver:
   substep_hz: 480              # substeps per second (dt = 2.08 ms)
-  iterations: 4                # in-place contact iterations per substep
+  iterations: 4                # Jacobi contact iterations per substep
   prestab_iterations: 1        # pre-stabilisation iterations per substep
+  overlap_passes: 3            # passes bounding overlaps beyond 1 % of d after friction (with 2, single pairs slept 2 % overlapped)
   skin_radii: 0.5              # neighbour-list margin, particle radii
   speed_cap_mps: 1.0           # contact corrections may not speed a particle beyond max(v_pred, cap)
   damping_per_s: 0.0           # extra velocity damping of particles in contact, 1/s (0: PBD inelasticity and friction only)

@@ -24,7 +24,7 @@ speed limit (m/s; infinite except for gentle preparation of packings).
 
 * ``M`` material: 0 r, 1 d = 2r, 2 shock-propagation k (per diameter of height), 3 mu_s, 4 mu_k,
   5/6 ground mu_s/mu_k, 7/8 tool mu_s/mu_k, 9/10 wall mu_s/mu_k, 11 overlap tolerance (in d) of
-  the deep-overlap pass;
+  the deep-overlap pass, 12 wake speed (m/s);
 * ``S`` shapes: 0-3 wall box x0, x1, y0, y1, 4 walls on, 5 tool on, 6-10 tool pose now (bottom
   edge centre x, y, z, cos yaw, sin yaw), 11-15 tool pose at the start of the substep;
 * ``T`` more shapes: 0 tool half thickness, 1 tool half width, 2 tool height, 3 cylinder on,
@@ -42,6 +42,8 @@ __all__ = ["MAX_NEIGHBOURS", "N_SHAPES"]
 MAX_NEIGHBOURS = 32
 #: Shape contact slots per particle: ground, wall, tool, cylinder.
 N_SHAPES = 4
+#: Cells the neighbour grid may have; the grid spans the occupied box only.
+MAX_GRID_CELLS = 1 << 21
 #: Particles per serial block in reducing kernels: float atomics cost ~70 ns each on the CPU
 #: backend, so maxima and counts are reduced per block and combined with one atomic per block.
 BLOCK = 64
@@ -211,12 +213,13 @@ def _friction(rt: vec3, L: ti.f32, mu_s: ti.f32, mu_k: ti.f32, w: ti.f32) -> vec
 @ti.func
 def _predict(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.template(), cnt: ti.template(),
              bstamp: ti.template(), act: ti.template(), na: ti.i32, dt: ti.f32, g: ti.f32, sleep_steps: ti.i32,
-             build: ti.i32) -> ti.f32:
+             build: ti.i32, ser: ti.template()) -> ti.f32:
     """Predict (Macklin et al. 2014, Alg. 1): symplectic Euler ``v += dt g``, ``x* = x + dt v``
     for the active (awake at the last build) particles; sleeping ones stay put. Returns the
     largest distance of a predicted position from its place at the last neighbour-list build
     (m), or 1e30 when an awake particle's list is older than the last build (it just woke)."""
     moved = 0.0
+    ti.loop_config(serialize=ser)
     for blk in range((na + BLOCK - 1) // BLOCK):
         m = 0.0
         for k in range(blk * BLOCK, ti.min(na, blk * BLOCK + BLOCK)):
@@ -239,17 +242,19 @@ def _predict(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templa
 
 @ti.kernel
 def predict(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, bstamp: IA, act: IA, na: ti.i32, dt: ti.f32, g: ti.f32,
-            sleep_steps: ti.i32, build: ti.i32) -> ti.f32:
-    return _predict(x, p, v, xb, cnt, bstamp, act, na, dt, g, sleep_steps, build)
+            sleep_steps: ti.i32, build: ti.i32, ser: ti.template()) -> ti.f32:
+    return _predict(x, p, v, xb, cnt, bstamp, act, na, dt, g, sleep_steps, build, ser)
 
 
 @ti.func
 def _contact_shares(x: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
-                    wsh: ti.template(), act: ti.template(), na: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
+                    wsh: ti.template(), act: ti.template(), na: ti.i32, prm: ti.template(), sleep_steps: ti.i32,
+                    ser: ti.template()):
     """Each contact's share ``w_i / (w_i + w_j)`` for this substep (see :func:`_share`), from the
     heights at the start of the substep (mass scaling is fixed per substep, as in Macklin et al.
     2014, Sec. 7.1); computed once instead of in every iteration (one ``exp`` per contact)."""
     d, k = prm[1], prm[2]
+    ti.loop_config(serialize=ser)
     for kk in range(na):
         i = act[kk]
         if cnt[i] < sleep_steps:
@@ -260,18 +265,19 @@ def _contact_shares(x: ti.template(), cnt: ti.template(), nb: ti.template(), nnb
 
 @ti.kernel
 def contact_shares(x: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, act: IA, na: ti.i32, prm: FA, sleep_steps: ti.i32):
-    _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps)
+    _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps, False)
 
 
 @ti.func
 def _prestabilise(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(),
                   nnb: ti.template(), wsh: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32,
-                  prm: ti.template(), sleep_steps: ti.i32):
+                  prm: ti.template(), sleep_steps: ti.i32, ser: ti.template()):
     """Pre-stabilisation (Macklin et al. 2014, Sec. 5.2): solve contacts on the current positions
     x and apply the same correction to x and x*, which removes initial overlap without turning it
     into velocity (spawned or deeply pressed piles do not explode). Neighbours are read from the
     snapshot ``q`` of x (a Jacobi pass: no write races, independent of order and threads)."""
     r, d, k = prm[0], prm[1], prm[2]
+    ti.loop_config(serialize=ser)
     for kk in range(na):
         i = act[kk]
         if cnt[i] < sleep_steps:
@@ -296,12 +302,13 @@ def _prestabilise(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.
 @ti.kernel
 def prestabilise(x: V3A, p: V3A, q: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lams: FA2, act: IA, na: ti.i32,
                  prm: FA, sleep_steps: ti.i32):
-    _snapshot(x, q, act, na)
-    _prestabilise(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps)
+    _snapshot(x, q, act, na, True)
+    _prestabilise(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps, False)
 
 
 @ti.func
-def _snapshot(p: ti.template(), q: ti.template(), act: ti.template(), na: ti.i32):
+def _snapshot(p: ti.template(), q: ti.template(), act: ti.template(), na: ti.i32, ser: ti.template()):
+    ti.loop_config(serialize=ser)
     for kk in range(na):
         i = act[kk]
         q[i] = p[i]
@@ -310,7 +317,7 @@ def _snapshot(p: ti.template(), q: ti.template(), act: ti.template(), na: ti.i32
 @ti.func
 def _solve_contacts(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(), nnb: ti.template(),
                     wsh: ti.template(), lam: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32, prm: ti.template(),
-                    sleep_steps: ti.i32):
+                    sleep_steps: ti.i32, ser: ti.template()):
     """One Jacobi contact iteration on x*: neighbours are read from the snapshot ``q``; a
     particle applies its own contacts one after the other, nearest first.
 
@@ -320,6 +327,7 @@ def _solve_contacts(x: ti.template(), p: ti.template(), q: ti.template(), cnt: t
     chaotic relaxation). Then the moving spatula, then the static shapes.
     """
     r, d, k = prm[0], prm[1], prm[2]
+    ti.loop_config(serialize=ser)
     for kk in range(na):
         i = act[kk]
         if cnt[i] < sleep_steps:
@@ -347,20 +355,21 @@ def _solve_contacts(x: ti.template(), p: ti.template(), q: ti.template(), cnt: t
 @ti.kernel
 def solve_contacts(x: V3A, p: V3A, q: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, act: IA, na: ti.i32,
                    prm: FA, sleep_steps: ti.i32):
-    _snapshot(p, q, act, na)
-    _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps)
+    _snapshot(p, q, act, na, True)
+    _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps, False)
 
 
 @ti.func
 def _friction_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(),
                    nnb: ti.template(), wsh: ti.template(), lam: ti.template(), lams: ti.template(), flag: ti.template(),
-                   act: ti.template(), na: ti.i32, prm: ti.template(), sleep_steps: ti.i32):
+                   act: ti.template(), na: ti.i32, prm: ti.template(), sleep_steps: ti.i32, ser: ti.template()):
     """One friction pass after the contact iterations, with each contact's summed penetration as
     the normal measure (Macklin et al. 2014, eqs. 23-24, applied once per substep: friction in
     every iteration locked piles at about 45 degrees in an earlier prototype). Relative motion is
     measured against the neighbour's motion, the table (static), the walls or the spatula's own
     motion at the contact point. Clears the accumulators for the next substep."""
     r, d, k = prm[0], prm[1], prm[2]
+    ti.loop_config(serialize=ser)
     for kk in range(na):
         i = act[kk]
         if cnt[i] < sleep_steps:
@@ -426,14 +435,14 @@ def _friction_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti
 @ti.kernel
 def friction(x: V3A, p: V3A, q: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2, flag: IA, act: IA, na: ti.i32,
              prm: FA, sleep_steps: ti.i32):
-    _snapshot(p, q, act, na)
-    _friction_pass(x, p, q, cnt, nb, nnb, wsh, lam, lams, flag, act, na, prm, sleep_steps)
+    _snapshot(p, q, act, na, True)
+    _friction_pass(x, p, q, cnt, nb, nnb, wsh, lam, lams, flag, act, na, prm, sleep_steps, False)
 
 
 @ti.func
 def _deep_overlap_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(),
                        nnb: ti.template(), wsh: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32,
-                       prm: ti.template(), sleep_steps: ti.i32):
+                       prm: ti.template(), sleep_steps: ti.i32, ser: ti.template()):
     """After friction, remove only the part of an overlap beyond ``prm[11] * d`` (1 % of d).
 
     Static friction against the table resists the horizontal separation of two bottom-layer
@@ -443,6 +452,7 @@ def _deep_overlap_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt
     alike, so it adds no velocity (a velocity kick here kept single grains jittering)."""
     r, d = prm[0], prm[1]
     tol = prm[11] * d
+    ti.loop_config(serialize=ser)
     for kk in range(na):
         i = act[kk]
         if cnt[i] < sleep_steps:
@@ -469,7 +479,7 @@ def _deep_overlap_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt
 def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.template(), xa: ti.template(), cnt: ti.template(),
             flag: ti.template(), nb: ti.template(), nnb: ti.template(), act: ti.template(), na: ti.i32,
             n: ti.i32, dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32,
-            sleep_steps: ti.i32, prm: ti.template(), out: ti.template()):
+            sleep_steps: ti.i32, prm: ti.template(), out: ti.template(), ser: ti.template()):
     """Velocity update ``v = (x* - x) / dt`` and commit (Macklin et al. 2014, Alg. 1), with
 
     * a speed clamp: contact corrections may not speed a particle up beyond
@@ -485,8 +495,9 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
     """
     r = prm[0]
     d = prm[1]
-    for a in range(5):
+    for a in ti.static(range(5)):
         out[a] = 0.0
+    ti.loop_config(serialize=ser)
     for blk in range((na + BLOCK - 1) // BLOCK):
         vmax, dmax, nbad, nawake = 0.0, 0.0, 0, 0
         for kk in range(blk * BLOCK, ti.min(na, blk * BLOCK + BLOCK)):
@@ -535,6 +546,7 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
         ti.atomic_add(out[3], ti.cast(nawake, ti.f32))
     # waking, after every position is committed (a separate loop: deterministic on any number of
     # threads; two grains waking the same neighbour both write 0)
+    ti.loop_config(serialize=ser)
     for blk in range((na + BLOCK - 1) // BLOCK):
         nwoken = 0
         for kk in range(blk * BLOCK, ti.min(na, blk * BLOCK + BLOCK)):
@@ -546,7 +558,7 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
                         cnt[j] = 0
                         nwoken += 1
         ti.atomic_add(out[4], ti.cast(nwoken, ti.f32))
-    if prm[16 + 5] > 0.5:  # the moving spatula wakes sleeping grains near it
+    if prm[16 + 5] > 0.5:  # the moving spatula wakes sleeping grains near it (a serial loop)
         for blk in range((n + BLOCK - 1) // BLOCK):
             nw = 0
             for i in range(blk * BLOCK, ti.min(n, blk * BLOCK + BLOCK)):
@@ -561,7 +573,7 @@ def _update(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templat
 @ti.kernel
 def update(x: V3A, p: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, flag: IA, nb: IA2, nnb: IA, act: IA, na: ti.i32, n: ti.i32,
            dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, sleep_steps: ti.i32, prm: FA, out: FA):
-    _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
+    _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out, False)
 
 
 @ti.kernel
@@ -574,12 +586,37 @@ def set_sleep(cnt: IA, n: ti.i32, value: ti.i32):
 # neighbour search: counting sort by cell over the occupied box, then a fixed-size neighbour list
 
 
-@ti.kernel
-def bounds(p: V3A, n: ti.i32, out: FA):
-    """``out[0:3]`` minimum and ``out[3:6]`` maximum corner of the particles' bounding box."""
+@ti.func
+def _cell(q: vec3, org: vec3, inv_cell: ti.f32, dims: ti.math.ivec3) -> ti.math.ivec3:
+    c = ti.cast(ti.floor((q - org) * inv_cell), ti.i32)
+    return ti.math.clamp(c, 0, dims - 1)
+
+
+@ti.func
+def _rebuild(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.template(), xa: ti.template(),
+             cnt: ti.template(), pid: ti.template(), x2: ti.template(), v2: ti.template(), xa2: ti.template(),
+             cnt2: ti.template(), pid2: ti.template(), cid: ti.template(), perm: ti.template(), order: ti.template(),
+             act: ti.template(), xb: ti.template(), bstamp: ti.template(), nb: ti.template(), nnb: ti.template(),
+             lam: ti.template(), count: ti.template(), start: ti.template(), cursor: ti.template(),
+             gout: ti.template(), n: ti.i32, radius: ti.f64, sleep_steps: ti.i32, everyone: ti.i32, resort: ti.i32,
+             build: ti.i32, ser: ti.template(), light: ti.template()):
+    """Sort the particles by grid cell and rebuild the neighbour lists of the active particles
+    (``n = 0``: nothing happens). Returns ``(na, largest neighbour count, positions finite)``.
+
+    1. the grid spans the occupied box of the predicted positions ``p`` with cells of side
+       ``radius = d + skin`` (larger when that box would need more than ``MAX_GRID_CELLS``);
+    2. counting sort by cell, z slowest (bottom first); with ``resort`` the particle data itself is
+       moved into cell order (memory locality; the snapshot ``q`` is rewritten with ``p``), else
+       only the index list ``order`` is built; both sorts are stable (serial);
+    3. the active list: awake particles (all with ``everyone``) in cell order;
+    4. for each active particle all particles within ``radius`` (the 27 cells around it),
+       nearest first (:func:`_neighbour_list`).
+    """
     for a in ti.static(range(3)):
-        out[a] = 1e30
-        out[3 + a] = -1e30
+        gout[a] = 1e30
+        gout[3 + a] = -1e30
+    gout[6] = 0.0
+    ti.loop_config(serialize=light)
     for blk in range((n + BLOCK - 1) // BLOCK):
         lo = vec3(1e30, 1e30, 1e30)
         hi = vec3(-1e30, -1e30, -1e30)
@@ -587,141 +624,161 @@ def bounds(p: V3A, n: ti.i32, out: FA):
             lo = ti.min(lo, p[i])
             hi = ti.max(hi, p[i])
         for a in ti.static(range(3)):
-            ti.atomic_min(out[a], lo[a])
-            ti.atomic_max(out[3 + a], hi[a])
-
-
-@ti.func
-def _cell(q: vec3, org: vec3, inv_cell: ti.f32, dims: ti.math.ivec3) -> ti.math.ivec3:
-    c = ti.cast(ti.floor((q - org) * inv_cell), ti.i32)
-    return ti.math.clamp(c, 0, dims - 1)
-
-
-@ti.kernel
-def count_cells(p: V3A, cid: IA, count: IA, n: ti.i32, org: vec3, inv_cell: ti.f32, dims: ti.math.ivec3):
-    for c in range(dims[0] * dims[1] * dims[2]):
+            ti.atomic_min(gout[a], lo[a])
+            ti.atomic_max(gout[3 + a], hi[a])
+    # the grid, in double precision (the box may be large, the cells small)
+    lo = vec3(gout[0], gout[1], gout[2])
+    hi = vec3(gout[3], gout[4], gout[5])
+    finite = 1
+    for a in ti.static(range(3)):
+        if not (ti.abs(lo[a]) < 1e30 and ti.abs(hi[a]) < 1e30):  # NaN fails both
+            finite = 0
+    if n == 0:
+        finite = 1
+    ext = ti.Vector([ti.cast(hi[a], ti.f64) - ti.cast(lo[a], ti.f64) for a in ti.static(range(3))])
+    if finite == 0 or n == 0:
+        ext = ti.Vector([ti.cast(0.0, ti.f64)] * 3)
+    cell = radius
+    dims_f = ti.floor(ext / cell) + 1.0
+    if dims_f[0] * dims_f[1] * dims_f[2] > ti.cast(MAX_GRID_CELLS, ti.f64):
+        third = ti.cast(1, ti.f64) / ti.cast(3, ti.f64)
+        grow = ti.cast(101, ti.f64) / ti.cast(100, ti.f64)
+        vol = (ext[0] + radius) * (ext[1] + radius) * (ext[2] + radius)
+        cell = ti.max(radius, ti.pow(vol / ti.cast(MAX_GRID_CELLS, ti.f64), third) * grow)
+        dims_f = ti.floor(ext / cell) + 1.0
+    dims = ti.math.ivec3(ti.cast(dims_f[0], ti.i32), ti.cast(dims_f[1], ti.i32), ti.cast(dims_f[2], ti.i32))
+    inv_cell = ti.cast(ti.cast(1, ti.f64) / cell, ti.f32)
+    n_cells = dims[0] * dims[1] * dims[2]
+    n_sort = n
+    if finite == 0 or n == 0:
+        n_cells, n_sort = 0, 0
+    n_scatter, n_order = 0, n_sort
+    if resort == 1:
+        n_scatter, n_order = n_sort, 0
+    # counting sort
+    ti.loop_config(serialize=light)
+    for c in range(n_cells):
         count[c] = 0
-    for i in range(n):
-        c = _cell(p[i], org, inv_cell, dims)
+    ti.loop_config(serialize=light)
+    for i in range(n_sort):
+        c = _cell(p[i], lo, inv_cell, dims)
         lin = (c[2] * dims[1] + c[1]) * dims[0] + c[0]  # z slowest: sorted order runs bottom to top
         cid[i] = lin
         ti.atomic_add(count[lin], 1)
-
-
-@ti.kernel
-def prefix_sum(count: IA, start: IA, cursor: IA, n_cells: ti.i32):
-    """Exclusive prefix sum of the cell counts (serial; the occupied box holds few cells)."""
     total = 0
     ti.loop_config(serialize=True)
     for c in range(n_cells):
         start[c] = total
         cursor[c] = total
         total += count[c]
-
-
-@ti.kernel
-def scatter(cid: IA, cursor: IA, perm: IA, n: ti.i32, x: V3A, p: V3A, v: V3A, xa: V3A, cnt: IA, pid: IA,
-            x2: V3A, p2: V3A, v2: V3A, xa2: V3A, cnt2: IA, pid2: IA):
-    """Reorder all particle state by cell (stable counting sort), so neighbours sit close in
-    memory."""
     ti.loop_config(serialize=True)  # a stable sort: the same order on any number of threads
-    for i in range(n):
+    for i in range(n_scatter):
         c = cid[i]
         perm[i] = cursor[c]
         cursor[c] = cursor[c] + 1
-    for i in range(n):
+    ti.loop_config(serialize=light)
+    for i in range(n_scatter):
         k = perm[i]
-        x2[k], p2[k], v2[k], xa2[k], cnt2[k], pid2[k] = x[i], p[i], v[i], xa[i], cnt[i], pid[i]
-    for i in range(n):
-        x[i], p[i], v[i], xa[i], cnt[i], pid[i] = x2[i], p2[i], v2[i], xa2[i], cnt2[i], pid2[i]
-
-
-@ti.kernel
-def collect_active(order: IA, cnt: IA, act: IA, n: ti.i32, sleep_steps: ti.i32, everyone: ti.i32) -> ti.i32:
-    """The active list: awake particles (all with ``everyone``) in cell order (memory locality;
-    serial compaction, a few microseconds per 10k particles)."""
-    k = 0
+        x2[k], q[k], v2[k], xa2[k], cnt2[k], pid2[k] = x[i], p[i], v[i], xa[i], cnt[i], pid[i]
+    ti.loop_config(serialize=light)
+    for i in range(n_scatter):
+        x[i], p[i], v[i], xa[i], cnt[i], pid[i] = x2[i], q[i], v2[i], xa2[i], cnt2[i], pid2[i]
+        order[i] = i
+    ti.loop_config(serialize=True)  # a stable sort: the same order on any number of threads
+    for i in range(n_order):
+        c = cid[i]
+        order[cursor[c]] = i
+        cursor[c] = cursor[c] + 1
+    ti.loop_config(serialize=light)
+    for i in range(n_sort):
+        # the snapshot of the particles that sleep from now on: their committed position (a
+        # grain that fell asleep in the last substep would otherwise keep, in the snapshot its
+        # neighbours read, its place from before that substep's last overlap-bound pass)
+        q[i] = x[i]
+    # the active list (serial compaction, a few microseconds per 10k particles)
+    na = 0
     ti.loop_config(serialize=True)
-    for q in range(n):
-        i = order[q]
+    for k in range(n_sort):
+        i = order[k]
         if everyone == 1 or cnt[i] < sleep_steps:
-            act[k] = i
-            k += 1
+            act[na] = i
+            na += 1
+    r2 = ti.cast(radius, ti.f32) * ti.cast(radius, ti.f32)
+    ti.loop_config(serialize=ser)
+    for kk in range(na):
+        i = act[kk]
+        k = _neighbour_list(i, p, order, start, count, nb, nnb, lam, lo, inv_cell, dims, r2)
+        xb[i] = p[i]
+        bstamp[i] = build
+        if ti.cast(k, ti.f32) > gout[6]:  # read first: float atomics are slow on the CPU
+            ti.atomic_max(gout[6], ti.cast(k, ti.f32))
+    return na, ti.cast(gout[6], ti.i32), finite
+
+
+@ti.func
+def _neighbour_list(i: ti.i32, p: ti.template(), order: ti.template(), start: ti.template(), count: ti.template(),
+                    nb: ti.template(), nnb: ti.template(), lam: ti.template(), org: vec3, inv_cell: ti.f32,
+                    dims: ti.math.ivec3, r2: ti.f32) -> ti.i32:
+    """Particle i's list: every particle within ``sqrt(r2)`` in the 27 cells around it (cells of
+    side >= that radius), nearest first; ``lam`` cleared. The list stays valid until the particle
+    or a neighbour moves by half the skin. Returns the count (beyond ``MAX_NEIGHBOURS``: the
+    packing is crushed; the list keeps the first ``MAX_NEIGHBOURS`` found)."""
+    pi = p[i]
+    c = _cell(pi, org, inv_cell, dims)
+    # collected into local arrays with their squared distances, sorted there, written once
+    ids = ti.Vector([0] * MAX_NEIGHBOURS, dt=ti.i32)
+    keys = ti.Vector([0.0] * MAX_NEIGHBOURS, dt=ti.f32)
+    k = 0
+    # the 27 cells around as 9 rows along x: cells x-1..x+1 of a row are consecutive in the cell
+    # order, so each row is one contiguous range of ``order``
+    x_lo, x_hi = ti.max(c[0] - 1, 0), ti.min(c[0] + 1, dims[0] - 1)
+    for b, e in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+        cy, cz = c[1] + b, c[2] + e
+        if cy >= 0 and cz >= 0 and cy < dims[1] and cz < dims[2]:
+            row = (cz * dims[1] + cy) * dims[0]
+            for q in range(start[row + x_lo], start[row + x_hi] + count[row + x_hi]):
+                j = order[q]
+                if j != i:
+                    dv = pi - p[j]
+                    d2 = dv.norm_sqr()
+                    if d2 < r2:
+                        if k < MAX_NEIGHBOURS:
+                            ids[k] = j
+                            keys[k] = d2
+                        k += 1
+    m = ti.min(k, MAX_NEIGHBOURS)
+    # nearest first (stable insertion sort; ~12 entries): every pass accumulates a particle's
+    # contacts in list order, and an order tied to the grid (cells at -x, -y first) drifted
+    # material towards -x and -y (2-6 cm over a 20 cm sweep); distance order has no preferred
+    # direction
+    for a in range(1, m):
+        ja = ids[a]
+        da = keys[a]
+        b = a - 1
+        while b >= 0 and keys[b] > da:
+            ids[b + 1] = ids[b]
+            keys[b + 1] = keys[b]
+            b -= 1
+        ids[b + 1] = ja
+        keys[b + 1] = da
+    for a in range(m):
+        nb[i, a] = ids[a]
+        lam[i, a] = 0.0
+    nnb[i] = m
     return k
 
 
 @ti.kernel
-def neighbours(p: V3A, xb: V3A, start: IA, count: IA, order: IA, act: IA, na: ti.i32, nb: IA2, nnb: IA, lam: FA2,
-               bstamp: IA, build: ti.i32, org: vec3, inv_cell: ti.f32, dims: ti.math.ivec3, radius: ti.f32,
-               out: FA) -> ti.i32:
-    """All particles within ``radius = d + skin`` of each active particle (27 cells of side >=
-    radius, ``order`` lists the particles of each cell); the list stays valid until the particle
-    or a neighbour moves by ``skin / 2``. Sleeping particles keep no list: they do not move, and
-    the awake grains that touch them wake them. Returns the largest count."""
-    out[0] = 0.0
-    r2 = radius * radius
-    for kk in range(na):
-        i = act[kk]
-        pi = p[i]
-        c = _cell(pi, org, inv_cell, dims)
-        # collected into local arrays with their squared distances, sorted there, written once
-        ids = ti.Vector([0] * MAX_NEIGHBOURS, dt=ti.i32)
-        keys = ti.Vector([0.0] * MAX_NEIGHBOURS, dt=ti.f32)
-        k = 0
-        for a, b, e in ti.static(ti.ndrange((-1, 2), (-1, 2), (-1, 2))):
-            cc = c + ti.math.ivec3(a, b, e)
-            if cc[0] >= 0 and cc[1] >= 0 and cc[2] >= 0 and cc[0] < dims[0] and cc[1] < dims[1] and cc[2] < dims[2]:
-                lin = (cc[2] * dims[1] + cc[1]) * dims[0] + cc[0]
-                for q in range(start[lin], start[lin] + count[lin]):
-                    j = order[q]
-                    if j != i:
-                        dv = pi - p[j]
-                        d2 = dv.norm_sqr()
-                        if d2 < r2:
-                            if k < MAX_NEIGHBOURS:
-                                ids[k] = j
-                                keys[k] = d2
-                            k += 1
-        m = ti.min(k, MAX_NEIGHBOURS)
-        # nearest first (stable insertion sort; ~12 entries): every pass accumulates a particle's
-        # contacts in list order, and an order tied to the grid (cells at -x, -y first) drifted
-        # material towards -x and -y (2-6 cm over a 20 cm sweep); distance order has no preferred
-        # direction
-        for a in range(1, m):
-            ja = ids[a]
-            da = keys[a]
-            b = a - 1
-            while b >= 0 and keys[b] > da:
-                ids[b + 1] = ids[b]
-                keys[b + 1] = keys[b]
-                b -= 1
-            ids[b + 1] = ja
-            keys[b + 1] = da
-        for a in range(m):
-            nb[i, a] = ids[a]
-            lam[i, a] = 0.0
-        nnb[i] = m
-        xb[i] = pi
-        bstamp[i] = build
-        if ti.cast(k, ti.f32) > out[0]:  # read first: float atomics are slow on the CPU
-            ti.atomic_max(out[0], ti.cast(k, ti.f32))
-    return ti.cast(out[0], ti.i32)
-
-
-@ti.kernel
-def cell_order(cid: IA, cursor: IA, order: IA, n: ti.i32):
-    """``order``: particle indices sorted by cell (counting sort, no data moved)."""
-    ti.loop_config(serialize=True)  # a stable sort: the same order on any number of threads
-    for i in range(n):
-        c = cid[i]
-        order[cursor[c]] = i
-        cursor[c] = cursor[c] + 1
-
-
-@ti.kernel
-def identity(order: IA, n: ti.i32):
-    for i in range(n):
-        order[i] = i
+def rebuild_lists(x: V3A, p: V3A, q: V3A, v: V3A, xa: V3A, cnt: IA, pid: IA, x2: V3A, v2: V3A, xa2: V3A, cnt2: IA,
+                  pid2: IA, cid: IA, perm: IA, order: IA, act: IA, xb: V3A, bstamp: IA, nb: IA2, nnb: IA, lam: FA2,
+                  count: IA, start: IA, cursor: IA, gout: FA, n: ti.i32, radius: ti.f64, sleep_steps: ti.i32,
+                  everyone: ti.i32, resort: ti.i32, build: ti.i32, ser: ti.template(),
+                  light: ti.template()) -> ti.math.ivec3:
+    """:func:`_rebuild` alone; returns ``(na, largest neighbour count, positions finite)``."""
+    na, k, finite = _rebuild(x, p, q, v, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, xb, bstamp,
+                             nb, nnb, lam, count, start, cursor, gout, n, radius, sleep_steps, everyone, resort, build,
+                             ser, light)
+    return ti.math.ivec3(na, k, finite)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -756,29 +813,57 @@ def max_overlap(x: V3A, nb: IA2, nnb: IA, n: ti.i32, d: ti.f32, out: FA):
             ti.atomic_max(out[1], 0.5 * d - x[i].z)
 
 
+V16 = ti.types.vector(16, ti.f32)
+
+
 @ti.kernel
-def solve_substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, lams: FA2,
-                  flag: IA, act: IA, na: ti.i32, n: ti.i32, prm: FA, sleep_steps: ti.i32, prestab: ti.template(),
-                  iters: ti.template(), dt: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, out: FA):
-    """Everything of a substep after the prediction and the neighbour-list check, fused into one
-    launch (each stage is a top-level parallel loop over the active particles; Python's
-    per-launch overhead, ~0.1 ms, is paid once): shares, pre-stabilisation, contact iterations,
-    friction, deep-overlap bound, velocity update.
+def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, x2: V3A, v2: V3A, xa2: V3A,
+            cnt2: IA, pid2: IA, cid: IA, perm: IA, order: IA, act: IA, bstamp: IA, flag: IA, nb: IA2, nnb: IA,
+            wsh: FA2, lam: FA2, lams: FA2, count: IA, start: IA, cursor: IA, prm: FA, out: FA, gout: FA,
+            n: ti.i32, na_old: ti.i32, rebuild: ti.template(), resort: ti.i32, build: ti.i32, radius: ti.f64,
+            sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(), deep: ti.template(), dt: ti.f32,
+            g: ti.f32, vcap: ti.f32,
+            damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template()) -> V16:
+    """One substep after the prediction, fused into one launch (Taichi's per-launch cost, ~0.2 ms
+    from Python, and its ~50 us per parallel loop are paid once, or not at all with serial loops):
+    the neighbour-list rebuild (with ``rebuild``, see :func:`_rebuild`), shares,
+    pre-stabilisation, contact iterations, friction, deep-overlap bound, velocity update, and
+    the prediction of the next substep (Macklin et al. 2014, Alg. 1, lines 1-3, moved to the end
+    of the substep before so the rebuild check needs no launch of its own).
 
     Every pass is a Jacobi pass: it reads neighbours from a snapshot ``q`` taken before it and
     writes only its own particle, so the result depends neither on the particle order nor on the
-    number of threads (bit-identical on 1 and 2 CPU threads, tested). In-place (Gauss-Seidel)
-    sweeps, tried first, drifted piles towards the start of the order and raced on several threads."""
-    _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps)
+    number of threads (bit-identical serial and on 2 CPU threads, tested). In-place (Gauss-Seidel)
+    sweeps, tried first, drifted piles towards the start of the order and raced on several threads.
+
+    Returns ``out[0:5]`` of :func:`_update`, then 5 the largest distance of a predicted position
+    from its place at the last build, 6 the active count, 7 the largest neighbour count of the
+    rebuild (0 without one), 8 positions finite at the rebuild (1 without one)."""
+    na = na_old
+    kmax, finite = 0, 1
+    if ti.static(rebuild):
+        na, kmax, finite = _rebuild(x, p, q, v, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, xb,
+                                    bstamp, nb, nnb, lam, count, start, cursor, gout, n, radius, sleep_steps, 0,
+                                    resort, build, ser, light)
+    _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps, ser)
     for _ in ti.static(range(prestab)):
-        _snapshot(x, q, act, na)
-        _prestabilise(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps)
+        _snapshot(x, q, act, na, light)
+        _prestabilise(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps, ser)
     for _ in ti.static(range(iters)):
-        _snapshot(p, q, act, na)
-        _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps)
-    _snapshot(p, q, act, na)
-    _friction_pass(x, p, q, cnt, nb, nnb, wsh, lam, lams, flag, act, na, prm, sleep_steps)
-    for _ in ti.static(range(2)):
-        _snapshot(p, q, act, na)
-        _deep_overlap_pass(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps)
-    _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out)
+        _snapshot(p, q, act, na, light)
+        _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps, ser)
+    _snapshot(p, q, act, na, light)
+    _friction_pass(x, p, q, cnt, nb, nnb, wsh, lam, lams, flag, act, na, prm, sleep_steps, ser)
+    for _ in ti.static(range(deep)):
+        _snapshot(p, q, act, na, light)
+        _deep_overlap_pass(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps, ser)
+    _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out, ser)
+    moved = _predict(x, p, v, xb, cnt, bstamp, act, na, dt, g, sleep_steps, build, light)
+    res = V16(0.0)
+    for a in ti.static(range(5)):
+        res[a] = out[a]
+    res[5] = moved
+    res[6] = ti.cast(na, ti.f32)
+    res[7] = ti.cast(kmax, ti.f32)
+    res[8] = ti.cast(finite, ti.f32)
+    return res

@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import os
 
-__all__ = ["ARCHS", "ensure_taichi", "current_arch", "reset_taichi"]
+__all__ = ["ARCHS", "ensure_taichi", "current_arch", "cpu_threads", "reset_taichi"]
 
 log = logging.getLogger("sandsim.sim")
 
@@ -61,6 +61,7 @@ def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool
     if arch in ("cuda", "vulkan") and used != arch:
         raise ValueError(f"backend.arch={arch!r} is not available on this machine (Taichi fell back to {used})")
     _state["arch"] = used
+    _state["threads"] = int(cpu_threads) if cpu_threads else (os.cpu_count() or 1)
     log.info("Taichi initialised on %s", used)
     return used
 
@@ -68,6 +69,11 @@ def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool
 def current_arch() -> str | None:
     """The architecture Taichi runs on in this process, or ``None`` before :func:`ensure_taichi`."""
     return _state["arch"]
+
+
+def cpu_threads() -> int:
+    """Worker threads of Taichi's CPU backend in this process (1 before :func:`ensure_taichi`)."""
+    return _state["threads"] or 1
 
 
 def reset_taichi() -> None:

@@ -4,22 +4,30 @@ One substep of ``dt`` (Macklin et al. 2014, Alg. 1, with the granular extensions
 
 1. predict ``v += dt g``, ``x* = x + dt v`` (sleeping particles stay);
 2. rebuild the neighbour list if some particle moved more than half the skin since the last
-   build (counting sort by cell over the occupied box; each list sorted nearest first);
+   build or a grain woke (counting sort by cell over the occupied box; each list sorted nearest
+   first; the snapshot of the sleeping particles refreshed);
 3. pre-stabilisation: contacts solved on ``x``, the correction applied to ``x`` and ``x*``;
 4. ``iterations`` contact iterations on ``x*`` with shock-propagation mass scaling, the spatula
    (a hard kinematic constraint), then walls and table;
-5. one friction pass (static/kinetic, eqs. 23-24) using each contact's summed penetration;
+5. one friction pass (static/kinetic, eqs. 23-24) using each contact's summed penetration, then
+   ``overlap_passes`` passes that remove the part of any overlap beyond 1 % of d (positional,
+   no velocity; with 2 passes single pairs slept 2.0-2.1 % of d overlapped);
 6. ``v = (x* - x) / dt`` with a speed clamp on contact-induced speed-up; commit; sleeping
    (by displacement over a window) and waking.
 
+Steps 2-6 and the next substep's step 1 are one kernel launch (:func:`kernels.substep`): from
+Python a Taichi launch costs ~0.2 ms and every parallel loop ~50 us to dispatch on the CPU backend,
+which made a substep of a few hundred awake grains cost ~3 ms. On the CPU the loops run serially
+when one thread is used or fewer than :attr:`GranularSolver.PARALLEL_MIN_ACTIVE` grains are awake.
+
 Every pass is a Jacobi pass over particles: neighbours are read from a snapshot taken before the
 pass and each particle writes only itself, so a run does not depend on the number of threads
-(bit-identical on 1 and 2, tested) nor on the particle order. Within a particle its contacts are applied one after the other
-(nearest first), which converges like Gauss-Seidel for the particle itself. Macklin's averaged
-Jacobi (corrections summed from one start position and divided by the contact count, with SOR)
-was measured and rejected: with averaging (omega 1.5) a 4000-grain pile still crept at 0.3 m/s
-after 6 s; summed without averaging, 645 grains jittered in place at 0.05 m/s (see the README's
-simulator section for the measurements of this solver).
+(bit-identical serial and on 2 threads, tested) nor on the particle order. Within a particle its
+contacts are applied one after the other (nearest first), which converges like Gauss-Seidel for
+the particle itself. Macklin's averaged Jacobi (corrections summed from one start position and
+divided by the contact count, with SOR) was measured and rejected: with averaging (omega 1.5) a
+4000-grain pile still crept at 0.3 m/s after 6 s; summed without averaging, 645 grains jittered
+in place at 0.05 m/s (see the README's simulator section for the measurements of this solver).
 """
 
 from __future__ import annotations
@@ -31,12 +39,12 @@ import numpy as np
 
 from sandsim.sim import kernels as K
 from sandsim.sim.materials import Material
-from sandsim.sim.runtime import ensure_taichi
+from sandsim.sim.runtime import cpu_threads, current_arch, ensure_taichi
 
 __all__ = ["SolverParams", "GranularSolver", "SimulationError"]
 
 #: Cells the neighbour grid may have; the grid spans the occupied box only.
-MAX_GRID_CELLS = 1 << 21
+MAX_GRID_CELLS = K.MAX_GRID_CELLS
 
 
 def z_max_of(bounds_m) -> float:
@@ -69,6 +77,7 @@ class SolverParams:
         max_correction_radii: the time-step check: ``max(speed cap, free-fall speed) * dt`` must
             stay below this many radii (see :meth:`GranularSolver.check_time_step`).
         overlap_tolerance_d: overlaps beyond this fraction of d are removed after friction.
+        overlap_passes: Jacobi passes of that bound per substep.
         sleeping: enable sleeping.
     """
 
@@ -85,6 +94,7 @@ class SolverParams:
     gravity_mps2: float = 9.81
     max_correction_radii: float = 1.0
     overlap_tolerance_d: float = 0.01
+    overlap_passes: int = 3
     sleeping: bool = True
 
     @property
@@ -96,6 +106,8 @@ class SolverParams:
             raise ValueError(f"backend.substep_hz={self.substep_hz!r} must be positive (substeps per second)")
         if int(self.iterations) < 1:
             raise ValueError(f"backend.iterations={self.iterations!r} must be at least 1")
+        if int(self.overlap_passes) < 0:
+            raise ValueError("backend.overlap_passes must be non-negative")
         if int(self.prestab_iterations) < 0:
             raise ValueError("backend.prestab_iterations must be non-negative")
         if not self.skin_radii > 0:
@@ -142,6 +154,8 @@ class GranularSolver:
         self._T = self._prm[32:48]
         self._prm_dirty = True
         self._tool_pose = None
+        self._predicted = None  # (dt, g, sleep steps) of a prediction made at the end of the last substep
+        self._moved = 0.0
         self.check_time_step()
 
     # ------------------------------------------------------------------------------------------
@@ -185,6 +199,8 @@ class GranularSolver:
         self.out = ti.ndarray(ti.f32, 8)
         self.prm = ti.ndarray(ti.f32, 64)
         self.cell_count, self.cell_start, self.cell_cursor = (ti.ndarray(ti.i32, MAX_GRID_CELLS) for _ in range(3))
+        self.gout = ti.ndarray(ti.f32, 8)
+        self._predicted = None
         self.nnb.fill(0)
         self.lam.fill(0.0)
         self.lams.fill(0.0)
@@ -277,6 +293,7 @@ class GranularSolver:
         self.lams.fill(0.0)
         self.n = n
         self._force_rebuild = True
+        self._predicted = None
         self.rebuild()
 
     def _read(self, arr, spawn_order: bool) -> np.ndarray:
@@ -301,6 +318,7 @@ class GranularSolver:
     def wake_all(self) -> None:
         K.set_sleep(self.cnt, self.n, 0)
         self._force_rebuild = True
+        self._predicted = None
 
     # ------------------------------------------------------------------------------------------
     #: physically reorder the particle arrays every this many rebuilds
@@ -308,78 +326,104 @@ class GranularSolver:
 
     def rebuild(self, everyone: bool = False, resort: bool = False) -> None:
         """Sort particles by cell over the occupied box and rebuild the neighbour lists of the
-        awake particles (``everyone``: of all), the active list in cell order (bottom first)."""
+        awake particles (``everyone``: of all), the active list in cell order (bottom first);
+        see :func:`sandsim.sim.kernels._rebuild`. One launch."""
         if self.n == 0:
             return
-        r = self.material.radius_m
-        radius = 2 * r + self.params.skin_radii * r
-        K.bounds(self.p, self.n, self.out)
-        b = self.out.to_numpy()
-        lo, hi = b[0:3].astype(np.float64), b[3:6].astype(np.float64)
-        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-            raise SimulationError("non-finite particle positions (the simulation blew up)")
-        ext = hi - lo
-        cell = radius
-        dims = np.floor(ext / cell).astype(np.int64) + 1
-        if np.prod(dims) > MAX_GRID_CELLS:
-            cell = max(radius, float((np.prod(ext + radius) / MAX_GRID_CELLS) ** (1 / 3)) * 1.01)
-            dims = np.floor(ext / cell).astype(np.int64) + 1
-        import taichi as ti
-
-        dims_v = ti.math.ivec3(*[int(d) for d in dims])
-        org = ti.math.vec3(*[float(v) for v in lo])
-        inv = 1.0 / cell
-        K.count_cells(self.p, self.cid, self.cell_count, self.n, org, inv, dims_v)
-        K.prefix_sum(self.cell_count, self.cell_start, self.cell_cursor, int(np.prod(dims)))
-        if resort or self.rebuilds % self.RESORT_EVERY == 0:
-            # move the particle data into cell order now and then (memory locality); the counts
-            # and starts hold for the new order, which is then the identity
-            K.scatter(self.cid, self.cell_cursor, self.perm, self.n, self.x, self.p, self.v, self.xa, self.cnt, self.pid,
-                      self.x2, self.p2, self.v2, self.xa2, self.cnt2, self.pid2)
-            K.identity(self.order, self.n)
-        else:
-            K.cell_order(self.cid, self.cell_cursor, self.order, self.n)
+        light, ser = self._serial_loops()
+        resort = resort or self.rebuilds % self.RESORT_EVERY == 0
         self.build_id += 1
-        sleep_steps = int(self.params.sleep_substeps) if self.params.sleeping else 1 << 30
-        self.na = int(K.collect_active(self.order, self.cnt, self.act, self.n, sleep_steps, int(everyone)))
-        k = K.neighbours(self.p, self.xb, self.cell_start, self.cell_count, self.order, self.act, self.na, self.nb,
-                         self.nnb, self.lam, self.bstamp, self.build_id, org, inv, dims_v, radius, self.out)
-        self.max_neighbours = int(k)
-        if k > K.MAX_NEIGHBOURS:
-            raise SimulationError(f"a particle has {k} neighbours within {radius * 1e3:.2f} mm (more than "
-                                  f"{K.MAX_NEIGHBOURS}): the packing is crushed (the simulation blew up)")
+        res = K.rebuild_lists(self.x, self.p, self.p2, self.v, self.xa, self.cnt, self.pid, self.x2, self.v2, self.xa2,
+                              self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act, self.xb, self.bstamp,
+                              self.nb, self.nnb, self.lam, self.cell_count, self.cell_start, self.cell_cursor,
+                              self.gout, self.n, self._list_radius_m, self._sleep_steps(), int(everyone), int(resort),
+                              self.build_id, ser, light)
+        self._rebuilt(int(res[0]), int(res[1]), int(res[2]))
+
+    @property
+    def _list_radius_m(self) -> float:
+        r = self.material.radius_m
+        return 2 * r + self.params.skin_radii * r
+
+    def _sleep_steps(self) -> int:
+        return int(self.params.sleep_substeps) if self.params.sleeping else 1 << 30
+
+    def _rebuilt(self, na: int, k: int, finite: int) -> None:
+        """Book-keeping after a rebuild (counts, the checks that a rebuild can fail)."""
         self.rebuilds += 1
         self._force_rebuild = False
+        if not finite:
+            raise SimulationError("non-finite particle positions (the simulation blew up)")
+        self._listed(na, k)
+
+    def _listed(self, na: int, k: int) -> None:
+        self.na = na
+        self.max_neighbours = k
+        if k > K.MAX_NEIGHBOURS:
+            raise SimulationError(f"a particle has {k} neighbours within {self._list_radius_m * 1e3:.2f} mm (more than "
+                                  f"{K.MAX_NEIGHBOURS}): the packing is crushed (the simulation blew up)")
+
+    #: fewest active particles for which the heavy passes run as parallel loops on a multi-threaded
+    #: CPU (a parallel loop costs ~50 us to dispatch on Taichi's CPU backend, even with nothing to do)
+    PARALLEL_MIN_ACTIVE = 2000
+
+    def _serial_loops(self) -> tuple[bool, bool]:
+        """``(light, heavy)``: whether the light loops (copies, prediction, sorting) and the heavy
+        passes (contacts, neighbour search) run serially. Results are the same either way (Jacobi
+        passes, stable sorts)."""
+        if current_arch() != "cpu":
+            return False, False
+        return True, cpu_threads() == 1 or self.na < self.PARALLEL_MIN_ACTIVE
 
     def substep(self) -> dict:
-        """Advance one substep; returns ``{'max_speed_mps', 'awake'}`` of this substep."""
+        """Advance one substep; returns ``{'max_speed_mps', 'awake'}`` of this substep.
+
+        One launch of :func:`sandsim.sim.kernels.substep` (plus a prediction after the particles
+        or their sleep state were changed from outside)."""
         if self.n == 0:
             self.time_s += self.params.dt_s
             return {"max_speed_mps": 0.0, "awake": 0}
         pr = self.params
         dt = pr.dt_s
-        sleep_steps = int(pr.sleep_substeps) if pr.sleeping else 1 << 30
-        if self._prm_dirty:
-            self.prm.from_numpy(self._prm)
-            self._prm_dirty = False
-        P = self.prm
+        sleep_steps = self._sleep_steps()
         r = self.material.radius_m
-        moved = K.predict(self.x, self.p, self.v, self.xb, self.cnt, self.bstamp, self.act, self.na, dt,
-                          pr.gravity_mps2, sleep_steps, self.build_id)
+        light, ser = self._serial_loops()
+        prm = self._prm  # on the CPU the kernel reads the NumPy array in place (no upload launch)
+        if current_arch() != "cpu":
+            prm = self.prm
+            if self._prm_dirty:
+                self.prm.from_numpy(self._prm)
+                self._prm_dirty = False
+        key = (dt, pr.gravity_mps2, sleep_steps)
+        if self._predicted != key:
+            self._moved = K.predict(self.x, self.p, self.v, self.xb, self.cnt, self.bstamp, self.act, self.na, dt,
+                                    pr.gravity_mps2, sleep_steps, self.build_id, light)
         # the lists hold every contact while no particle is more than half the skin from where it
         # was at the build (a margin of 0.1 r covers the corrections within the substep); woken
         # particles need lists of their own
-        if self._force_rebuild or self._last_out[4] > 0 or moved + 0.1 * r > 0.5 * pr.skin_radii * r:
-            self.rebuild()
-        K.solve_substep(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.nb, self.nnb, self.wsh, self.lam, self.lams,
-                        self.flag, self.act, self.na, self.n, P, sleep_steps, int(pr.prestab_iterations),
-                        int(pr.iterations), dt, pr.speed_cap_mps, math.exp(-pr.damping_per_s * dt),
-                        pr.sleep_speed_mps, self.out)
-        x0, x1, y0, y1, zmax = self.bounds_m
-        out = self.out.to_numpy()
+        rebuild = bool(self._force_rebuild or self._last_out[4] > 0
+                       or self._moved + 0.1 * r > 0.5 * pr.skin_radii * r)
+        resort = rebuild and self.rebuilds % self.RESORT_EVERY == 0
+        if rebuild:
+            self.build_id += 1
+        res = K.substep(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.pid, self.x2, self.v2,
+                        self.xa2, self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act,
+                        self.bstamp, self.flag, self.nb, self.nnb, self.wsh, self.lam, self.lams, self.cell_count,
+                        self.cell_start, self.cell_cursor, prm, self.out, self.gout, self.n, self.na,
+                        bool(rebuild), int(resort),
+                        self.build_id, self._list_radius_m, sleep_steps, int(pr.prestab_iterations),
+                        int(pr.iterations), int(pr.overlap_passes), dt, pr.gravity_mps2, pr.speed_cap_mps,
+                        math.exp(-pr.damping_per_s * dt),
+                        pr.sleep_speed_mps, ser, light)
+        out = res.to_numpy()
         self._last_out = out
+        self._moved = float(out[5])
+        self._predicted = key
         self.time_s += dt
         self.substeps += 1
+        if rebuild:
+            self._rebuilt(int(out[6]), int(out[7]), int(out[8]))
+        x0, x1, y0, y1, zmax = self.bounds_m
         if out[2] > 0:
             raise SimulationError(
                 f"{int(out[2])} particle(s) became non-finite or left the domain "

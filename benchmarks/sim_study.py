@@ -1,17 +1,17 @@
 """OURS vs MAX-OT vs DIFF-MAP on the simulator: aggregate the episode CLI's run folders.
 
-Run the episodes first (each line one Hydra multirun of the episode CLI; 3 planners x 5 seeds, two
-jobs at a time, the paper's budgets: 30 sweeps for sep2 from blob1, 50 for gathering from uniform):
+Run the episodes first (each line one Hydra multirun of the episode CLI; 3 planners x 10 seeds, two
+jobs at a time, the paper's budgets: 30 sweeps for sep2 from blob1, 50 for gathering from uniform;
+about 15 minutes for both on a 2-core machine):
 
     export SANDSIM_TAICHI_THREADS=1   # two one-thread jobs on a 2-core machine (results do not depend on it)
     python -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 +task=sep2 init=blob1 \
-        planner=ours,max_ot,diff_map seed=0,1,2,3,4 sweeps=30 backend=sim progress=false rerun.enabled=false \
+        planner=ours,max_ot,diff_map seed=0,1,2,3,4,5,6,7,8,9 sweeps=30 backend=sim progress=false rerun.enabled=false \
         hydra.sweep.dir=outputs/sim_study/sep2_blob1
     python -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 +task=gather init=uniform \
-        planner=ours,max_ot,diff_map seed=0,1,2,3,4 sweeps=50 backend=sim progress=false rerun.enabled=false \
+        planner=ours,max_ot,diff_map seed=0,1,2,3,4,5,6,7,8,9 sweeps=50 backend=sim progress=false rerun.enabled=false \
         hydra.sweep.dir=outputs/sim_study/gather_uniform
 
-(and the same with ``seed=5,6,7,8,9`` into ``..._seeds5-9`` folders for held-out seeds),
 then ``python benchmarks/sim_study.py [outputs/sim_study]`` prints a Markdown table: per task and
 planner the median final EMD (mm) over the seeds, its 25-75 % range, the median final/initial EMD
 ratio and the number of finished runs; and whether OURS has the lowest median.

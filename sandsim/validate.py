@@ -241,6 +241,12 @@ def main(argv=None) -> int:
     print("|---|---|---|---|")
     for c in checks:
         print(c.row())
+    for c in checks:  # the per-seed column-collapse fits behind the medians
+        if c.name.startswith("column collapse runout exponent"):
+            print()
+            for key, fit in c.detail.items():
+                print(f"column collapse, {key}: prefactor {fit['prefactor']}, exponent {fit['exponent']} "
+                      f"(aspect ratios {fit['aspects']}, runouts {fit['runouts']})")
     failed = [c.name for c in checks if not c.passed]
     print(f"\n{len(checks) - len(failed)}/{len(checks)} checks passed" + (f"; FAILED: {', '.join(failed)}" if failed else ""))
     return 1 if failed else 0

@@ -364,8 +364,10 @@ class GranularSolver:
                                   f"{K.MAX_NEIGHBOURS}): the packing is crushed (the simulation blew up)")
 
     #: fewest active particles for which the heavy passes run as parallel loops on a multi-threaded
-    #: CPU (a parallel loop costs ~50 us to dispatch on Taichi's CPU backend, even with nothing to do)
-    PARALLEL_MIN_ACTIVE = 2000
+    #: CPU (a parallel loop costs ~50 us to dispatch on Taichi's CPU backend, even with nothing to do;
+    #: on the 2-core machine, all awake: 3000 grains 3.0 ms serial vs 3.8-4.4 ms parallel, 6000 equal,
+    #: 10 000 12.8-13.5 vs 12.5 ms)
+    PARALLEL_MIN_ACTIVE = 8000
 
     def _serial_loops(self) -> tuple[bool, bool]:
         """``(light, heavy)``: whether the light loops (copies, prediction, sorting) and the heavy

@@ -283,3 +283,31 @@ def test_neighbour_lists_match_brute_force(box):
         assert want <= set(mine) <= near_edge, i
         d2 = ((x[mine] - x[i]) ** 2).sum(axis=1)
         assert np.all(np.diff(d2) >= -1e-12), i
+
+
+def test_woken_grain_falls_like_a_fresh_one():
+    """The next substep's prediction is made at the end of a substep; waking grains from outside
+    (``wake_all``) must redo it, so a grain woken in mid-air falls exactly like a fresh one."""
+    from sandsim.sim import ensure_taichi
+    from sandsim.sim import kernels as K
+    from sandsim.sim.materials import load_material
+    from sandsim.sim.solver import GranularSolver
+
+    ensure_taichi("cpu")
+    solver = GranularSolver(load_material("sand")).build(1)
+    start = np.array([[0.25, 0.25, 0.3]])
+    solver.set_particles(start)
+    for _ in range(10):
+        solver.substep()
+    fresh = solver.positions()[0, 2]
+    assert fresh < 0.3 - 0.5 * 9.81 * (10 / 480) ** 2 * 0.9  # it fell
+
+    solver.set_particles(start)
+    K.set_sleep(solver.cnt, solver.n, solver.params.sleep_substeps)  # asleep in mid-air
+    for _ in range(5):
+        solver.substep()
+    assert solver.positions()[0, 2] == np.float32(0.3)
+    solver.wake_all()
+    for _ in range(10):
+        solver.substep()
+    assert solver.positions()[0, 2] == fresh

@@ -271,11 +271,15 @@ def contact_shares(x: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, act: IA, na: ti.
 @ti.func
 def _prestabilise(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(),
                   nnb: ti.template(), wsh: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32,
-                  prm: ti.template(), sleep_steps: ti.i32, ser: ti.template()):
+                  prm: ti.template(), sleep_steps: ti.i32, ser: ti.template(), shares: ti.template()):
     """Pre-stabilisation (Macklin et al. 2014, Sec. 5.2): solve contacts on the current positions
     x and apply the same correction to x and x*, which removes initial overlap without turning it
     into velocity (spawned or deeply pressed piles do not explode). Neighbours are read from the
-    snapshot ``q`` of x (a Jacobi pass: no write races, independent of order and threads)."""
+    snapshot ``q`` of x (a Jacobi pass: no write races, independent of order and threads).
+
+    With ``shares`` the pass first computes each contact's share, as :func:`_contact_shares`
+    does, from the same heights (the snapshot holds every committed position here), saving a
+    pass over the lists."""
     r, d, k = prm[0], prm[1], prm[2]
     ti.loop_config(serialize=ser)
     for kk in range(na):
@@ -284,6 +288,10 @@ def _prestabilise(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.
             x0 = x[i]
             xi = x0
             m = nnb[i]
+            if ti.static(shares):
+                for s in range(m):
+                    j = nb[i, s]
+                    wsh[i, s] = _share(x0.z, q[j].z, k, d, ti.cast(cnt[j] >= sleep_steps, ti.i32))
             for s in range(m):
                 j = nb[i, s]
                 dv = xi - q[j]
@@ -303,7 +311,7 @@ def _prestabilise(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.
 def prestabilise(x: V3A, p: V3A, q: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lams: FA2, act: IA, na: ti.i32,
                  prm: FA, sleep_steps: ti.i32):
     _snapshot(x, q, act, na, True)
-    _prestabilise(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps, False)
+    _prestabilise(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps, False, False)
 
 
 @ti.func
@@ -845,10 +853,11 @@ def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, 
         na, kmax, finite = _rebuild(x, p, q, v, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, xb,
                                     bstamp, nb, nnb, lam, count, start, cursor, gout, n, radius, sleep_steps, 0,
                                     resort, build, ser, light)
-    _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps, ser)
-    for _ in ti.static(range(prestab)):
+    if ti.static(prestab == 0):
+        _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps, ser)
+    for it in ti.static(range(prestab)):
         _snapshot(x, q, act, na, light)
-        _prestabilise(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps, ser)
+        _prestabilise(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps, ser, it == 0)
     for _ in ti.static(range(iters)):
         _snapshot(p, q, act, na, light)
         _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps, ser)

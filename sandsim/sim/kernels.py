@@ -614,10 +614,12 @@ def _rebuild(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
     1. the grid spans the occupied box of the predicted positions ``p`` with cells of side
        ``radius = d + skin`` (larger when that box would need more than ``MAX_GRID_CELLS``);
     2. counting sort by cell, z slowest (bottom first); with ``resort`` the particle data itself is
-       moved into cell order (memory locality; the snapshot ``q`` is rewritten with ``p``), else
-       only the index list ``order`` is built; both sorts are stable (serial);
-    3. the active list: awake particles (all with ``everyone``) in cell order;
-    4. for each active particle all particles within ``radius`` (the 27 cells around it),
+       moved into cell order (memory locality; ``q`` serves as scratch), else only the index list
+       ``order`` is built; both sorts are stable (serial);
+    3. the snapshot ``q`` of every particle is set to its committed position ``x`` (what the
+       passes read for the grains that sleep from now on);
+    4. the active list: awake particles (all with ``everyone``) in cell order;
+    5. for each active particle all particles within ``radius`` (the 27 cells around it),
        nearest first (:func:`_neighbour_list`).
     """
     for a in ti.static(range(3)):

@@ -94,8 +94,8 @@ def stage_breakdown(scene, steps: int = 100) -> dict:
         return res
 
     for _ in range(steps):
-        t("predict", lambda: K.predict(s.x, s.p, s.v, s.xb, s.cnt, s.bstamp, s.act, s.na, dt, pr.gravity_mps2, big,
-                                       s.build_id, True))
+        t("predict", lambda: K.predict(s.x, s.p, s.v, s.xb, s.cnt, s.act, s.na, dt, pr.gravity_mps2, big,
+                                       True))
         t("rebuild", s.rebuild)
         a = (s.act, s.na)
         t("shares", lambda: K.contact_shares(s.x, s.cnt, s.nb, s.nnb, s.wsh, *a, P, big))

@@ -212,12 +212,12 @@ def _friction(rt: vec3, L: ti.f32, mu_s: ti.f32, mu_k: ti.f32, w: ti.f32) -> vec
 
 @ti.func
 def _predict(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.template(), cnt: ti.template(),
-             bstamp: ti.template(), act: ti.template(), na: ti.i32, dt: ti.f32, g: ti.f32, sleep_steps: ti.i32,
-             build: ti.i32, ser: ti.template()) -> ti.f32:
+             act: ti.template(), na: ti.i32, dt: ti.f32, g: ti.f32, sleep_steps: ti.i32,
+             ser: ti.template()) -> ti.f32:
     """Predict (Macklin et al. 2014, Alg. 1): symplectic Euler ``v += dt g``, ``x* = x + dt v``
     for the active (awake at the last build) particles; sleeping ones stay put. Returns the
     largest distance of a predicted position from its place at the last neighbour-list build
-    (m), or 1e30 when an awake particle's list is older than the last build (it just woke)."""
+    (m); every active particle got its list at that build (woken grains force a rebuild)."""
     moved = 0.0
     ti.loop_config(serialize=ser)
     for blk in range((na + BLOCK - 1) // BLOCK):
@@ -234,16 +234,14 @@ def _predict(x: ti.template(), p: ti.template(), v: ti.template(), xb: ti.templa
                 pi = x[i] + dt * vi
                 p[i] = pi
                 m = ti.max(m, (pi - xb[i]).norm())
-                if bstamp[i] != build:
-                    m = 1e30
         ti.atomic_max(moved, m)
     return moved
 
 
 @ti.kernel
-def predict(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, bstamp: IA, act: IA, na: ti.i32, dt: ti.f32, g: ti.f32,
-            sleep_steps: ti.i32, build: ti.i32, ser: ti.template()) -> ti.f32:
-    return _predict(x, p, v, xb, cnt, bstamp, act, na, dt, g, sleep_steps, build, ser)
+def predict(x: V3A, p: V3A, v: V3A, xb: V3A, cnt: IA, act: IA, na: ti.i32, dt: ti.f32, g: ti.f32,
+            sleep_steps: ti.i32, ser: ti.template()) -> ti.f32:
+    return _predict(x, p, v, xb, cnt, act, na, dt, g, sleep_steps, ser)
 
 
 @ti.func
@@ -604,10 +602,10 @@ def _cell(q: vec3, org: vec3, inv_cell: ti.f32, dims: ti.math.ivec3) -> ti.math.
 def _rebuild(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.template(), xa: ti.template(),
              cnt: ti.template(), pid: ti.template(), x2: ti.template(), v2: ti.template(), xa2: ti.template(),
              cnt2: ti.template(), pid2: ti.template(), cid: ti.template(), perm: ti.template(), order: ti.template(),
-             act: ti.template(), xb: ti.template(), bstamp: ti.template(), nb: ti.template(), nnb: ti.template(),
+             act: ti.template(), xb: ti.template(), nb: ti.template(), nnb: ti.template(),
              lam: ti.template(), count: ti.template(), start: ti.template(), cursor: ti.template(),
              gout: ti.template(), n: ti.i32, radius: ti.f64, sleep_steps: ti.i32, everyone: ti.i32, resort: ti.i32,
-             build: ti.i32, ser: ti.template(), light: ti.template()):
+             ser: ti.template(), light: ti.template()):
     """Sort the particles by grid cell and rebuild the neighbour lists of the active particles
     (``n = 0``: nothing happens). Returns ``(na, largest neighbour count, positions finite)``.
 
@@ -641,12 +639,11 @@ def _rebuild(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
     hi = vec3(gout[3], gout[4], gout[5])
     finite = 1
     for a in ti.static(range(3)):
-        if not (ti.abs(lo[a]) < 1e30 and ti.abs(hi[a]) < 1e30):  # NaN fails both
+        if n > 0 and not (ti.abs(lo[a]) < 1e30 and ti.abs(hi[a]) < 1e30):  # NaN fails both
             finite = 0
-    if n == 0:
-        finite = 1
+    valid = n > 0 and finite == 1
     ext = ti.Vector([ti.cast(hi[a], ti.f64) - ti.cast(lo[a], ti.f64) for a in ti.static(range(3))])
-    if finite == 0 or n == 0:
+    if not valid:
         ext = ti.Vector([ti.cast(0.0, ti.f64)] * 3)
     cell = radius
     dims_f = ti.floor(ext / cell) + 1.0
@@ -660,7 +657,7 @@ def _rebuild(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
     inv_cell = ti.cast(ti.cast(1, ti.f64) / cell, ti.f32)
     n_cells = dims[0] * dims[1] * dims[2]
     n_sort = n
-    if finite == 0 or n == 0:
+    if not valid:
         n_cells, n_sort = 0, 0
     n_scatter, n_order = 0, n_sort
     if resort == 1:
@@ -719,7 +716,6 @@ def _rebuild(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
         i = act[kk]
         k = _neighbour_list(i, p, order, start, count, nb, nnb, lam, lo, inv_cell, dims, r2)
         xb[i] = p[i]
-        bstamp[i] = build
         if ti.cast(k, ti.f32) > gout[6]:  # read first: float atomics are slow on the CPU
             ti.atomic_max(gout[6], ti.cast(k, ti.f32))
     return na, ti.cast(gout[6], ti.i32), finite
@@ -780,13 +776,13 @@ def _neighbour_list(i: ti.i32, p: ti.template(), order: ti.template(), start: ti
 
 @ti.kernel
 def rebuild_lists(x: V3A, p: V3A, q: V3A, v: V3A, xa: V3A, cnt: IA, pid: IA, x2: V3A, v2: V3A, xa2: V3A, cnt2: IA,
-                  pid2: IA, cid: IA, perm: IA, order: IA, act: IA, xb: V3A, bstamp: IA, nb: IA2, nnb: IA, lam: FA2,
+                  pid2: IA, cid: IA, perm: IA, order: IA, act: IA, xb: V3A, nb: IA2, nnb: IA, lam: FA2,
                   count: IA, start: IA, cursor: IA, gout: FA, n: ti.i32, radius: ti.f64, sleep_steps: ti.i32,
-                  everyone: ti.i32, resort: ti.i32, build: ti.i32, ser: ti.template(),
+                  everyone: ti.i32, resort: ti.i32, ser: ti.template(),
                   light: ti.template()) -> ti.math.ivec3:
     """:func:`_rebuild` alone; returns ``(na, largest neighbour count, positions finite)``."""
-    na, k, finite = _rebuild(x, p, q, v, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, xb, bstamp,
-                             nb, nnb, lam, count, start, cursor, gout, n, radius, sleep_steps, everyone, resort, build,
+    na, k, finite = _rebuild(x, p, q, v, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, xb,
+                             nb, nnb, lam, count, start, cursor, gout, n, radius, sleep_steps, everyone, resort,
                              ser, light)
     return ti.math.ivec3(na, k, finite)
 
@@ -828,9 +824,9 @@ V16 = ti.types.vector(16, ti.f32)
 
 @ti.kernel
 def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, x2: V3A, v2: V3A, xa2: V3A,
-            cnt2: IA, pid2: IA, cid: IA, perm: IA, order: IA, act: IA, bstamp: IA, flag: IA, nb: IA2, nnb: IA,
+            cnt2: IA, pid2: IA, cid: IA, perm: IA, order: IA, act: IA, flag: IA, nb: IA2, nnb: IA,
             wsh: FA2, lam: FA2, lams: FA2, count: IA, start: IA, cursor: IA, prm: FA, out: FA, gout: FA,
-            n: ti.i32, na_old: ti.i32, rebuild: ti.template(), resort: ti.i32, build: ti.i32, radius: ti.f64,
+            n: ti.i32, na_old: ti.i32, rebuild: ti.template(), resort: ti.i32, radius: ti.f64,
             sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(), deep: ti.template(), dt: ti.f32,
             g: ti.f32, vcap: ti.f32,
             damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template()) -> V16:
@@ -853,8 +849,8 @@ def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, 
     kmax, finite = 0, 1
     if ti.static(rebuild):
         na, kmax, finite = _rebuild(x, p, q, v, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, xb,
-                                    bstamp, nb, nnb, lam, count, start, cursor, gout, n, radius, sleep_steps, 0,
-                                    resort, build, ser, light)
+                                    nb, nnb, lam, count, start, cursor, gout, n, radius, sleep_steps, 0,
+                                    resort, ser, light)
     if ti.static(prestab == 0):
         _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps, ser)
     for it in ti.static(range(prestab)):
@@ -869,7 +865,7 @@ def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, 
         _snapshot(p, q, act, na, light)
         _deep_overlap_pass(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps, ser)
     _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out, ser)
-    moved = _predict(x, p, v, xb, cnt, bstamp, act, na, dt, g, sleep_steps, build, light)
+    moved = _predict(x, p, v, xb, cnt, act, na, dt, g, sleep_steps, light)
     res = V16(0.0)
     for a in ti.static(range(5)):
         res[a] = out[a]

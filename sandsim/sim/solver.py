@@ -188,10 +188,8 @@ class GranularSolver:
         self.x2, self.p2, self.v2, self.xa2 = (ti.ndarray(v3, c) for _ in range(4))
         self.cnt, self.pid, self.flag, self.cid, self.perm, self.nnb, self.cnt2, self.pid2 = (
             ti.ndarray(ti.i32, c) for _ in range(8))
-        self.order, self.act, self.bstamp = (ti.ndarray(ti.i32, c) for _ in range(3))
-        self.bstamp.fill(-1)
+        self.order, self.act = (ti.ndarray(ti.i32, c) for _ in range(2))
         self.na = 0
-        self.build_id = 0
         self.nb = ti.ndarray(ti.i32, (c, K.MAX_NEIGHBOURS))
         self.lam = ti.ndarray(ti.f32, (c, K.MAX_NEIGHBOURS))
         self.wsh = ti.ndarray(ti.f32, (c, K.MAX_NEIGHBOURS))
@@ -332,12 +330,11 @@ class GranularSolver:
             return
         light, ser = self._serial_loops()
         resort = resort or self.rebuilds % self.RESORT_EVERY == 0
-        self.build_id += 1
         res = K.rebuild_lists(self.x, self.p, self.p2, self.v, self.xa, self.cnt, self.pid, self.x2, self.v2, self.xa2,
-                              self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act, self.xb, self.bstamp,
+                              self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act, self.xb,
                               self.nb, self.nnb, self.lam, self.cell_count, self.cell_start, self.cell_cursor,
                               self.gout, self.n, self._list_radius_m, self._sleep_steps(), int(everyone), int(resort),
-                              self.build_id, ser, light)
+                              ser, light)
         self._rebuilt(int(res[0]), int(res[1]), int(res[2]))
 
     @property
@@ -354,9 +351,6 @@ class GranularSolver:
         self._force_rebuild = False
         if not finite:
             raise SimulationError("non-finite particle positions (the simulation blew up)")
-        self._listed(na, k)
-
-    def _listed(self, na: int, k: int) -> None:
         self.na = na
         self.max_neighbours = k
         if k > K.MAX_NEIGHBOURS:
@@ -398,22 +392,20 @@ class GranularSolver:
                 self._prm_dirty = False
         key = (dt, pr.gravity_mps2, sleep_steps)
         if self._predicted != key:
-            self._moved = K.predict(self.x, self.p, self.v, self.xb, self.cnt, self.bstamp, self.act, self.na, dt,
-                                    pr.gravity_mps2, sleep_steps, self.build_id, light)
+            self._moved = K.predict(self.x, self.p, self.v, self.xb, self.cnt, self.act, self.na, dt,
+                                    pr.gravity_mps2, sleep_steps, light)
         # the lists hold every contact while no particle is more than half the skin from where it
         # was at the build (a margin of 0.1 r covers the corrections within the substep); woken
         # particles need lists of their own
         rebuild = bool(self._force_rebuild or self._last_out[4] > 0
                        or self._moved + 0.1 * r > 0.5 * pr.skin_radii * r)
         resort = rebuild and self.rebuilds % self.RESORT_EVERY == 0
-        if rebuild:
-            self.build_id += 1
         res = K.substep(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.pid, self.x2, self.v2,
                         self.xa2, self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act,
-                        self.bstamp, self.flag, self.nb, self.nnb, self.wsh, self.lam, self.lams, self.cell_count,
+                        self.flag, self.nb, self.nnb, self.wsh, self.lam, self.lams, self.cell_count,
                         self.cell_start, self.cell_cursor, prm, self.out, self.gout, self.n, self.na,
                         bool(rebuild), int(resort),
-                        self.build_id, self._list_radius_m, sleep_steps, int(pr.prestab_iterations),
+                        self._list_radius_m, sleep_steps, int(pr.prestab_iterations),
                         int(pr.iterations), int(pr.overlap_passes), dt, pr.gravity_mps2, pr.speed_cap_mps,
                         math.exp(-pr.damping_per_s * dt),
                         pr.sleep_speed_mps, ser, light)

@@ -227,7 +227,9 @@ from planners.heightmap import Sweep
 from sandsim.inits import InitialDistribution
 from sandsim.sim import Scene
 from sandsim.sim.solver import GranularSolver
+import os
 GranularSolver.PARALLEL_MIN_ACTIVE = 0  # on several threads the passes run as parallel loops
+GranularSolver.GPU_LOOPS_ON_CPU = int(os.environ.get("GPU_LOOPS", "0"))  # the GPU's sort and loops
 scene = Scene("sand")
 scene.spawn(InitialDistribution("blob1", seed=2, pile_radius_m=0.05, jitter_m=0.0), 1.5e-4, np.random.default_rng(5))
 scene.execute_sweep(Sweep(np.array([0.18, 0.24]), np.array([0.33, 0.27])), settle=False)
@@ -238,25 +240,28 @@ print("digest", hashlib.sha256(scene.solver.positions(spawn_order=True).tobytes(
 def test_results_do_not_depend_on_the_thread_count():
     """Every solver pass is a Jacobi pass (reads a snapshot, writes only its own particle) and the
     cell sort is stable, so spawning, settling and a sweep give bit-identical particles on one
-    Taichi thread (serial loops) and on two (parallel loops)."""
+    Taichi thread (serial loops), on two (parallel loops), and on two with the GPU path's
+    parallel sort (prefix sums, atomic cell slots sorted afterwards) and active-list compaction."""
     import os
 
     digests = []
-    for threads in ("1", "2"):
-        env = {**os.environ, "SANDSIM_TAICHI_THREADS": threads}
+    for threads, gpu_loops in (("1", "0"), ("2", "0"), ("2", "2")):
+        env = {**os.environ, "SANDSIM_TAICHI_THREADS": threads, "GPU_LOOPS": gpu_loops}
         r = subprocess.run([sys.executable, "-c", _THREADS_SCRIPT], cwd=ROOT, env=env, capture_output=True,
                            text=True, timeout=600)
         assert r.returncode == 0, r.stderr[-2000:]
         digests.append([ln for ln in r.stdout.splitlines() if ln.startswith("digest")][0])
-    assert digests[0] == digests[1]
+    assert digests[0] == digests[1] == digests[2]
 
 
+@pytest.mark.parametrize("gpu_loops", [False, True], ids=["cpu-sort", "gpu-sort"])
 @pytest.mark.parametrize("box", [((0.1, 0.15, 0.003), (0.2, 0.25, 0.07)),    # a dense cloud
                                  ((0.0, 0.0, 0.003), (0.5, 0.5, 0.59))])      # the grid needs larger cells
-def test_neighbour_lists_match_brute_force(box):
+def test_neighbour_lists_match_brute_force(box, gpu_loops):
     """After a rebuild every particle lists exactly the particles within ``d + skin`` of it
     (brute force with a k-d tree), nearest first; also when the occupied box would need more
-    than ``MAX_GRID_CELLS`` cells of the list radius."""
+    than ``MAX_GRID_CELLS`` cells of the list radius; with the serial sort of the CPU and with
+    the parallel sort of the GPU path (run here on the CPU)."""
     from sandsim.sim import ensure_taichi
     from sandsim.sim.materials import load_material
     from sandsim.sim.solver import GranularSolver
@@ -264,6 +269,7 @@ def test_neighbour_lists_match_brute_force(box):
     ensure_taichi("cpu")
     mat = load_material("sand")
     solver = GranularSolver(mat, bounds_m=(0.0, 0.5, 0.0, 0.5, 0.6)).build(3000)
+    solver.GPU_LOOPS_ON_CPU = gpu_loops
     rng = np.random.default_rng(3)
     pos = rng.uniform(*box, (3000, 3)).astype(np.float32)
     pos[:1000] = pos[0] + rng.uniform(-0.02, 0.02, (1000, 3))  # a dense clump inside the sparse cloud
@@ -283,6 +289,35 @@ def test_neighbour_lists_match_brute_force(box):
         assert want <= set(mine) <= near_edge, i
         d2 = ((x[mine] - x[i]) ** 2).sum(axis=1)
         assert np.all(np.diff(d2) >= -1e-12), i
+
+
+def test_gpu_sort_matches_the_serial_sort():
+    """The GPU path's cell sort (atomic slots, then each cell sorted by particle index) and its
+    active-list compaction (a prefix sum of the awake flags) give exactly the serial sort's order,
+    active list and neighbour lists, also when the slots are claimed against the index order."""
+    from sandsim.sim import ensure_taichi
+    from sandsim.sim.materials import load_material
+    from sandsim.sim.solver import GranularSolver
+
+    ensure_taichi("cpu")
+    mat = load_material("sand")
+    pos = np.random.default_rng(4).uniform((0.1, 0.1, 0.003), (0.3, 0.3, 0.06), (4000, 3)).astype(np.float32)
+    sleeping = np.zeros(4000, np.int32)
+    sleeping[::3] = 1 << 20  # a third asleep: the active list is a real compaction
+    got = []
+    for mode in (0, 1, 2):
+        solver = GranularSolver(mat, bounds_m=(0.0, 0.5, 0.0, 0.5, 0.6)).build(4000)
+        solver.GPU_LOOPS_ON_CPU = mode
+        solver.set_particles(pos)  # first rebuild: the data re-sorted by cell
+        solver.cnt.from_numpy(sleeping[solver.pid.to_numpy()])
+        solver.rebuilds = 1  # the next rebuild sorts the index list only
+        solver.rebuild()
+        got.append([solver.order.to_numpy(), solver.act.to_numpy()[: solver.na], solver.nb.to_numpy(),
+                    solver.nnb.to_numpy(), solver.positions()])
+        assert 0 < solver.na < 4000
+    for other in got[1:]:
+        for a, b in zip(got[0], other):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_woken_grain_falls_like_a_fresh_one():

@@ -36,7 +36,7 @@ speed limit (m/s; infinite except for gentle preparation of packings).
 
 import taichi as ti
 
-__all__ = ["MAX_NEIGHBOURS", "N_SHAPES"]
+__all__ = ["MAX_NEIGHBOURS", "N_SHAPES", "SCAN_BLOCK"]
 
 #: Neighbour slots per particle; a dense random packing has about 16 particles within 1.5 d.
 MAX_NEIGHBOURS = 32
@@ -47,6 +47,8 @@ MAX_GRID_CELLS = 1 << 21
 #: Particles per serial block in reducing kernels: float atomics cost ~70 ns each on the CPU
 #: backend, so maxima and counts are reduced per block and combined with one atomic per block.
 BLOCK = 64
+#: Items per block of the parallel prefix sum (:func:`_exclusive_scan`).
+SCAN_BLOCK = 1024
 
 vec3 = ti.math.vec3
 P16 = ti.types.vector(16, ti.f32)
@@ -593,6 +595,35 @@ def set_sleep(cnt: IA, n: ti.i32, value: ti.i32):
 
 
 @ti.func
+def _exclusive_scan(src: ti.template(), dst: ti.template(), dst2: ti.template(), bsum: ti.template(),
+                    m: ti.i32) -> ti.i32:
+    """Exclusive prefix sum ``dst[k] = dst2[k] = sum(src[0:k])`` for ``k < m`` (``src`` may be
+    ``dst``), returns ``sum(src[0:m])``. Work-efficient in three loops, for the GPU: parallel sums
+    of blocks of :data:`SCAN_BLOCK` items, a serial scan of the block sums (``m / 1024`` of them),
+    parallel scans inside the blocks. Integer sums: the result is exact on any number of threads."""
+    nblk = (m + SCAN_BLOCK - 1) // SCAN_BLOCK
+    for b in range(nblk):
+        t = 0
+        for c in range(b * SCAN_BLOCK, ti.min(m, b * SCAN_BLOCK + SCAN_BLOCK)):
+            t += src[c]
+        bsum[b] = t
+    total = 0
+    ti.loop_config(serialize=True)
+    for b in range(nblk):
+        t = bsum[b]
+        bsum[b] = total
+        total += t
+    for b in range(nblk):
+        t = bsum[b]
+        for c in range(b * SCAN_BLOCK, ti.min(m, b * SCAN_BLOCK + SCAN_BLOCK)):
+            a = src[c]
+            dst[c] = t
+            dst2[c] = t
+            t += a
+    return total
+
+
+@ti.func
 def _cell(q: vec3, org: vec3, inv_cell: ti.f32, dims: ti.math.ivec3) -> ti.math.ivec3:
     c = ti.cast(ti.floor((q - org) * inv_cell), ti.i32)
     return ti.math.clamp(c, 0, dims - 1)
@@ -604,8 +635,8 @@ def _rebuild(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
              cnt2: ti.template(), pid2: ti.template(), cid: ti.template(), perm: ti.template(), order: ti.template(),
              act: ti.template(), xb: ti.template(), nb: ti.template(), nnb: ti.template(),
              lam: ti.template(), count: ti.template(), start: ti.template(), cursor: ti.template(),
-             gout: ti.template(), n: ti.i32, radius: ti.f64, sleep_steps: ti.i32, everyone: ti.i32, resort: ti.i32,
-             ser: ti.template(), light: ti.template()):
+             gout: ti.template(), bsum: ti.template(), n: ti.i32, radius: ti.f64, sleep_steps: ti.i32, everyone: ti.i32,
+             resort: ti.i32, ser: ti.template(), light: ti.template(), par: ti.template()):
     """Sort the particles by grid cell and rebuild the neighbour lists of the active particles
     (``n = 0``: nothing happens). Returns ``(na, largest neighbour count, positions finite)``.
 
@@ -619,6 +650,12 @@ def _rebuild(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
     4. the active list: awake particles (all with ``everyone``) in cell order;
     5. for each active particle all particles within ``radius`` (the 27 cells around it),
        nearest first (:func:`_neighbour_list`).
+
+    With ``par`` (GPU) no loop over particles or cells is serial: the prefix sums are
+    :func:`_exclusive_scan`, each particle takes a slot of its cell with an atomic increment and
+    each cell's slots are then sorted by particle index, which gives exactly the order of the
+    stable serial sort; the active list is compacted through a prefix sum of the awake flags (in
+    ``cid``, free by then). The same particles and lists result either way (tested on the CPU).
     """
     for a in ti.static(range(3)):
         gout[a] = 1e30
@@ -672,17 +709,36 @@ def _rebuild(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
         lin = (c[2] * dims[1] + c[1]) * dims[0] + c[0]  # z slowest: sorted order runs bottom to top
         cid[i] = lin
         ti.atomic_add(count[lin], 1)
-    total = 0
-    ti.loop_config(serialize=True)
-    for c in range(n_cells):
-        start[c] = total
-        cursor[c] = total
-        total += count[c]
-    ti.loop_config(serialize=True)  # a stable sort: the same order on any number of threads
-    for i in range(n_scatter):
-        c = cid[i]
-        perm[i] = cursor[c]
-        cursor[c] = cursor[c] + 1
+    if ti.static(par):
+        _exclusive_scan(count, start, cursor, bsum, n_cells)
+        for i0 in range(n_sort):
+            i = i0
+            if ti.static(par == 2):  # tests: slots claimed against the index order, as GPU threads may
+                i = n_sort - 1 - i0
+            order[ti.atomic_add(cursor[cid[i]], 1)] = i
+        for c in range(n_cells):  # each cell's slots by particle index: the stable order
+            a0, m = start[c], count[c]
+            for a in range(a0 + 1, a0 + m):
+                ia = order[a]
+                b = a - 1
+                while b >= a0 and order[b] > ia:
+                    order[b + 1] = order[b]
+                    b -= 1
+                order[b + 1] = ia
+        for k in range(n_scatter):
+            perm[order[k]] = k
+    else:
+        total = 0
+        ti.loop_config(serialize=True)
+        for c in range(n_cells):
+            start[c] = total
+            cursor[c] = total
+            total += count[c]
+        ti.loop_config(serialize=True)  # a stable sort: the same order on any number of threads
+        for i in range(n_scatter):
+            c = cid[i]
+            perm[i] = cursor[c]
+            cursor[c] = cursor[c] + 1
     ti.loop_config(serialize=light)
     for i in range(n_scatter):
         k = perm[i]
@@ -691,25 +747,35 @@ def _rebuild(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
     for i in range(n_scatter):
         x[i], p[i], v[i], xa[i], cnt[i], pid[i] = x2[i], q[i], v2[i], xa2[i], cnt2[i], pid2[i]
         order[i] = i
-    ti.loop_config(serialize=True)  # a stable sort: the same order on any number of threads
-    for i in range(n_order):
-        c = cid[i]
-        order[cursor[c]] = i
-        cursor[c] = cursor[c] + 1
+    if ti.static(not par):
+        ti.loop_config(serialize=True)  # a stable sort: the same order on any number of threads
+        for i in range(n_order):
+            c = cid[i]
+            order[cursor[c]] = i
+            cursor[c] = cursor[c] + 1
     ti.loop_config(serialize=light)
     for i in range(n_sort):
         # the snapshot of the particles that sleep from now on: their committed position (a
         # grain that fell asleep in the last substep would otherwise keep, in the snapshot its
         # neighbours read, its place from before that substep's last overlap-bound pass)
         q[i] = x[i]
-    # the active list (serial compaction, a few microseconds per 10k particles)
+    # the active list, in cell order
     na = 0
-    ti.loop_config(serialize=True)
-    for k in range(n_sort):
-        i = order[k]
-        if everyone == 1 or cnt[i] < sleep_steps:
-            act[na] = i
-            na += 1
+    if ti.static(par):
+        for k in range(n_sort):
+            cid[k] = ti.cast(everyone == 1 or cnt[order[k]] < sleep_steps, ti.i32)
+        na = _exclusive_scan(cid, cid, cid, bsum, n_sort)
+        for k in range(n_sort):
+            i = order[k]
+            if everyone == 1 or cnt[i] < sleep_steps:
+                act[cid[k]] = i
+    else:
+        ti.loop_config(serialize=True)  # serial compaction, a few microseconds per 10k particles
+        for k in range(n_sort):
+            i = order[k]
+            if everyone == 1 or cnt[i] < sleep_steps:
+                act[na] = i
+                na += 1
     r2 = ti.cast(radius, ti.f32) * ti.cast(radius, ti.f32)
     ti.loop_config(serialize=ser)
     for kk in range(na):
@@ -777,13 +843,13 @@ def _neighbour_list(i: ti.i32, p: ti.template(), order: ti.template(), start: ti
 @ti.kernel
 def rebuild_lists(x: V3A, p: V3A, q: V3A, v: V3A, xa: V3A, cnt: IA, pid: IA, x2: V3A, v2: V3A, xa2: V3A, cnt2: IA,
                   pid2: IA, cid: IA, perm: IA, order: IA, act: IA, xb: V3A, nb: IA2, nnb: IA, lam: FA2,
-                  count: IA, start: IA, cursor: IA, gout: FA, n: ti.i32, radius: ti.f64, sleep_steps: ti.i32,
+                  count: IA, start: IA, cursor: IA, gout: FA, bsum: IA, n: ti.i32, radius: ti.f64, sleep_steps: ti.i32,
                   everyone: ti.i32, resort: ti.i32, ser: ti.template(),
-                  light: ti.template()) -> ti.math.ivec3:
+                  light: ti.template(), par: ti.template()) -> ti.math.ivec3:
     """:func:`_rebuild` alone; returns ``(na, largest neighbour count, positions finite)``."""
     na, k, finite = _rebuild(x, p, q, v, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, xb,
-                             nb, nnb, lam, count, start, cursor, gout, n, radius, sleep_steps, everyone, resort,
-                             ser, light)
+                             nb, nnb, lam, count, start, cursor, gout, bsum, n, radius, sleep_steps, everyone,
+                             resort, ser, light, par)
     return ti.math.ivec3(na, k, finite)
 
 
@@ -826,10 +892,10 @@ V16 = ti.types.vector(16, ti.f32)
 def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, x2: V3A, v2: V3A, xa2: V3A,
             cnt2: IA, pid2: IA, cid: IA, perm: IA, order: IA, act: IA, flag: IA, nb: IA2, nnb: IA,
             wsh: FA2, lam: FA2, lams: FA2, count: IA, start: IA, cursor: IA, prm: FA, out: FA, gout: FA,
-            n: ti.i32, na_old: ti.i32, rebuild: ti.template(), resort: ti.i32, radius: ti.f64,
+            bsum: IA, n: ti.i32, na_old: ti.i32, rebuild: ti.template(), resort: ti.i32, radius: ti.f64,
             sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(), deep: ti.template(), dt: ti.f32,
             g: ti.f32, vcap: ti.f32,
-            damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template()) -> V16:
+            damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template(), par: ti.template()) -> V16:
     """One substep after the prediction, fused into one launch (Taichi's per-launch cost, ~0.2 ms
     from Python, and its ~50 us per parallel loop are paid once, or not at all with serial loops):
     the neighbour-list rebuild (with ``rebuild``, see :func:`_rebuild`), shares,
@@ -849,8 +915,8 @@ def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, 
     kmax, finite = 0, 1
     if ti.static(rebuild):
         na, kmax, finite = _rebuild(x, p, q, v, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, xb,
-                                    nb, nnb, lam, count, start, cursor, gout, n, radius, sleep_steps, 0,
-                                    resort, ser, light)
+                                    nb, nnb, lam, count, start, cursor, gout, bsum, n, radius, sleep_steps, 0,
+                                    resort, ser, light, par)
     if ti.static(prestab == 0):
         _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps, ser)
     for it in ti.static(range(prestab)):

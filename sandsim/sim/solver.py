@@ -198,6 +198,7 @@ class GranularSolver:
         self.prm = ti.ndarray(ti.f32, 64)
         self.cell_count, self.cell_start, self.cell_cursor = (ti.ndarray(ti.i32, MAX_GRID_CELLS) for _ in range(3))
         self.gout = ti.ndarray(ti.f32, 8)
+        self.bsum = ti.ndarray(ti.i32, max(c, MAX_GRID_CELLS) // K.SCAN_BLOCK + 1)  # block sums of the parallel scans
         self._predicted = None
         self.nnb.fill(0)
         self.lam.fill(0.0)
@@ -328,13 +329,13 @@ class GranularSolver:
         see :func:`sandsim.sim.kernels._rebuild`. One launch."""
         if self.n == 0:
             return
-        light, ser = self._serial_loops()
+        light, ser, par = self._loop_modes()
         resort = resort or self.rebuilds % self.RESORT_EVERY == 0
         res = K.rebuild_lists(self.x, self.p, self.p2, self.v, self.xa, self.cnt, self.pid, self.x2, self.v2, self.xa2,
                               self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act, self.xb,
                               self.nb, self.nnb, self.lam, self.cell_count, self.cell_start, self.cell_cursor,
-                              self.gout, self.n, self._list_radius_m, self._sleep_steps(), int(everyone), int(resort),
-                              ser, light)
+                              self.gout, self.bsum, self.n, self._list_radius_m, self._sleep_steps(), int(everyone),
+                              int(resort), ser, light, par)
         self._rebuilt(int(res[0]), int(res[1]), int(res[2]))
 
     @property
@@ -362,14 +363,18 @@ class GranularSolver:
     #: on the 2-core machine, all awake: 3000 grains 3.0 ms serial vs 3.8-4.4 ms parallel, 6000 equal,
     #: 10 000 12.8-13.5 vs 12.5 ms)
     PARALLEL_MIN_ACTIVE = 8000
+    #: on the CPU too, every loop parallel and the sort of the GPU path (tests: the same results);
+    #: 2: with the cell slots claimed in reverse particle order, as threads on a GPU may claim them
+    GPU_LOOPS_ON_CPU = 0
 
-    def _serial_loops(self) -> tuple[bool, bool]:
-        """``(light, heavy)``: whether the light loops (copies, prediction, sorting) and the heavy
-        passes (contacts, neighbour search) run serially. Results are the same either way (Jacobi
-        passes, stable sorts)."""
-        if current_arch() != "cpu":
-            return False, False
-        return True, cpu_threads() == 1 or self.na < self.PARALLEL_MIN_ACTIVE
+    def _loop_modes(self) -> tuple[bool, bool, int]:
+        """``(light, heavy, par)``: whether the light loops (copies, prediction, bounds, counting)
+        and the heavy passes (contacts, neighbour search) run serially, and whether the sort and the
+        active list use the parallel algorithms of the GPU (prefix sums, atomic slots) instead of
+        serial loops. Results are the same in every mode (Jacobi passes, stable sorts)."""
+        if current_arch() != "cpu" or self.GPU_LOOPS_ON_CPU:
+            return False, False, int(self.GPU_LOOPS_ON_CPU) if current_arch() == "cpu" else 1
+        return True, cpu_threads() == 1 or self.na < self.PARALLEL_MIN_ACTIVE, 0
 
     def substep(self) -> dict:
         """Advance one substep; returns ``{'max_speed_mps', 'awake'}`` of this substep.
@@ -383,7 +388,7 @@ class GranularSolver:
         dt = pr.dt_s
         sleep_steps = self._sleep_steps()
         r = self.material.radius_m
-        light, ser = self._serial_loops()
+        light, ser, par = self._loop_modes()
         prm = self._prm  # on the CPU the kernel reads the NumPy array in place (no upload launch)
         if current_arch() != "cpu":
             prm = self.prm
@@ -403,12 +408,12 @@ class GranularSolver:
         res = K.substep(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.pid, self.x2, self.v2,
                         self.xa2, self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act,
                         self.flag, self.nb, self.nnb, self.wsh, self.lam, self.lams, self.cell_count,
-                        self.cell_start, self.cell_cursor, prm, self.out, self.gout, self.n, self.na,
+                        self.cell_start, self.cell_cursor, prm, self.out, self.gout, self.bsum, self.n, self.na,
                         bool(rebuild), int(resort),
                         self._list_radius_m, sleep_steps, int(pr.prestab_iterations),
                         int(pr.iterations), int(pr.overlap_passes), dt, pr.gravity_mps2, pr.speed_cap_mps,
                         math.exp(-pr.damping_per_s * dt),
-                        pr.sleep_speed_mps, ser, light)
+                        pr.sleep_speed_mps, ser, light, par)
         out = res.to_numpy()
         self._last_out = out
         self._moved = float(out[5])

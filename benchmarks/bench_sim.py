@@ -2,7 +2,7 @@
 pile, a per-stage breakdown, and (with ``--episode``) the wall time of the default 50-sweep letter
 episode. Prints a Markdown block for benchmarks/RESULTS.md ("Simulator" section).
 
-    .venv/bin/python benchmarks/bench_sim.py [--particles 10000] [--seconds 0.5] [--episode] [--profile]
+    .venv/bin/python benchmarks/bench_sim.py [--particles 10000] [--seconds 0.5] [--episode] [--profile] [--floor]
 
 ``--profile`` runs Taichi's kernel profiler over the all-awake run and prints the parallel loops
 that take the most time (``substep_..._kernel_N``: the N-th loop of the fused substep; with serial
@@ -10,9 +10,14 @@ loops consecutive loops merge into one ``..._serial`` task).
 
 Particle-iterations = particles x contact iterations x substeps (the main solve; the
 pre-stabilisation and friction passes come on top and are included in the wall time).
+
+``--floor`` times what no solver of this design can go below on this machine: only the 4 contact
+iterations of a substep, as bare particle-particle passes (snapshot copy, then every particle
+applies its contacts one after the other; no shapes, friction, rebuild or update) on the pile's
+own neighbour lists, in Taichi (serial and parallel loops) and, where a C compiler is found, in
+plain C with OpenMP (``benchmarks/floor_pass.c``, ``-O3 -march=native``) on 1 and 2 threads.
 """
 
-from __future__ import annotations
 
 import argparse
 import os
@@ -108,6 +113,94 @@ def stage_breakdown(scene, steps: int = 100) -> dict:
     return {k: 1e3 * v / steps for k, v in acc.items()}
 
 
+def _bare_kernel():
+    import taichi as ti
+
+    V3A = ti.types.ndarray(dtype=ti.math.vec3, ndim=1)
+    IA = ti.types.ndarray(dtype=ti.i32, ndim=1)
+    IA2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+    FA2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
+
+    @ti.kernel
+    def bare_contacts(p: V3A, q: V3A, nb: IA2, nnb: IA, wsh: FA2, lam: FA2, n: ti.i32, d: ti.f32,
+                      ser: ti.template()):
+        """4 bare Jacobi contact passes: the particle-particle part of ``kernels._solve_contacts``."""
+        for _ in ti.static(range(4)):
+            ti.loop_config(serialize=ser)
+            for i in range(n):
+                q[i] = p[i]
+            ti.loop_config(serialize=ser)
+            for i in range(n):
+                pi = p[i]
+                for s in range(nnb[i]):
+                    j = nb[i, s]
+                    dv = pi - q[j]
+                    d2 = dv.dot(dv)
+                    if d2 < d * d:
+                        dist = ti.sqrt(d2)
+                        nrm = ti.math.vec3(0.0, 0.0, 1.0)
+                        if dist > 1e-9:
+                            nrm = dv / dist
+                        c = d - dist
+                        pi += wsh[i, s] * c * nrm
+                        lam[i, s] = lam[i, s] + c
+                p[i] = pi
+
+    return bare_contacts
+
+
+def floor_ms(scene, reps: int = 60) -> dict:
+    """Median milliseconds of 4 bare contact passes over all particles of ``scene`` (its lists
+    rebuilt for every grain, its shares from the heights): Taichi serial / parallel loops, C on 1
+    and 2 threads (``None`` without a C compiler)."""
+    import shutil
+    import tempfile
+
+    import taichi as ti
+
+    from sandsim.sim import kernels as K
+
+    s = scene.solver
+    s.rebuild(everyone=True)
+    K.contact_shares(s.x, s.cnt, s.nb, s.nnb, s.wsh, s.act, s.na, s._prm, 1 << 30)
+    n, d = s.n, 2 * s.material.radius_m
+    p0 = s.p.to_numpy()
+    p, q = ti.ndarray(ti.math.vec3, s.capacity), ti.ndarray(ti.math.vec3, s.capacity)
+    lam = ti.ndarray(ti.f32, (s.capacity, K.MAX_NEIGHBOURS))
+    bare = _bare_kernel()
+    out = {"mean_list": float(s.nnb.to_numpy()[:n].mean())}
+    for name, ser in (("taichi_serial", True), ("taichi_parallel", False)):
+        ts = []
+        for _ in range(reps):
+            p.from_numpy(p0)
+            ti.sync()
+            a = time.perf_counter()
+            bare(p, q, s.nb, s.nnb, s.wsh, lam, n, d, ser)
+            ti.sync()
+            ts.append(time.perf_counter() - a)
+        out[name] = 1e3 * float(np.median(ts))
+    cc = shutil.which("cc") or shutil.which("gcc")
+    out["c_1"] = out["c_2"] = None
+    if cc:
+        with tempfile.TemporaryDirectory() as tmp:
+            exe = Path(tmp) / "floor_pass"
+            r = subprocess.run([cc, "-O3", "-march=native", "-fopenmp", str(ROOT / "benchmarks" / "floor_pass.c"),
+                                "-o", str(exe), "-lm"], capture_output=True, text=True)
+            if r.returncode == 0:
+                p0[:n].astype(np.float32).tofile(Path(tmp) / "p.bin")
+                s.nb.to_numpy()[:n].astype(np.int32).tofile(Path(tmp) / "nb.bin")
+                s.nnb.to_numpy()[:n].astype(np.int32).tofile(Path(tmp) / "nnb.bin")
+                s.wsh.to_numpy()[:n].astype(np.float32).tofile(Path(tmp) / "w.bin")
+                for threads in (1, 2):
+                    r = subprocess.run([str(exe), tmp, str(n), str(K.MAX_NEIGHBOURS)], capture_output=True, text=True,
+                                       env={**os.environ, "OMP_NUM_THREADS": str(threads)})
+                    out[f"c_{threads}"] = float(r.stdout.strip()) if r.returncode == 0 else None
+            else:
+                print("floor: C build failed:", r.stderr[-500:], file=sys.stderr)
+    s._force_rebuild = True
+    return out
+
+
 def episode_wall_s() -> tuple[float, str]:
     out = Path("/tmp/bench_sim_episode")
     cmd = [sys.executable, "-m", "sandsim", "+task=letter", "planner=ours", "backend=sim", "progress=false",
@@ -125,6 +218,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=0.5)
     ap.add_argument("--episode", action="store_true", help="also time the default 50-sweep letter episode")
     ap.add_argument("--profile", action="store_true", help="Taichi kernel profiler over the all-awake run")
+    ap.add_argument("--floor", action="store_true", help="also time 4 bare contact passes (Taichi and C): the floor")
     args = ap.parse_args()
     from sandsim.sim import ensure_taichi
 
@@ -144,6 +238,7 @@ def main() -> None:
         print("Kernel profiler, all-awake run:", flush=True)
         ti.profiler.print_kernel_profiler_info("count")
     stages = stage_breakdown(scene)
+    floor = floor_ms(scene) if args.floor else None
     scene = settled_scene(args.particles)
     asleep = timed_run(scene, args.seconds, sleeping=True)
     p = scene.params
@@ -170,6 +265,19 @@ def main() -> None:
         + " (each stage its own launch, synchronised, so launch costs are included; rebuild forced every"
           " substep here).",
     ]
+    if floor is not None:
+        n_it = scene.n * p.iterations
+
+        def fmt(ms):
+            return "-" if ms is None else f"{ms:.2f} ms ({n_it / (ms * 1e-3) / 1e6:.0f} M)"
+
+        lines += ["", f"Floor (`--floor`): the {p.iterations} contact iterations of one substep alone, as bare "
+                      f"particle-particle passes on this pile's lists (mean {floor['mean_list']:.1f} entries), "
+                      "ms per substep (the particle-iterations/s they would allow):",
+                  "", "| Taichi, serial | Taichi, parallel loops | C -O3, 1 thread | C -O3 + OpenMP, 2 threads |",
+                  "|---|---|---|---|",
+                  f"| {fmt(floor['taichi_serial'])} | {fmt(floor['taichi_parallel'])} | {fmt(floor['c_1'])} | "
+                  f"{fmt(floor['c_2'])} |"]
     if args.episode:
         wall, line = episode_wall_s()
         lines += ["", f"Default letter episode (`python -m sandsim +task=letter planner=ours backend=sim`): "

@@ -798,8 +798,8 @@ def _neighbour_list(i: ti.i32, p: ti.template(), order: ti.template(), start: ti
     pi = p[i]
     c = _cell(pi, org, inv_cell, dims)
     # collected into local arrays with their squared distances, sorted there, written once
-    ids = ti.Vector([0] * MAX_NEIGHBOURS, dt=ti.i32)
-    keys = ti.Vector([0.0] * MAX_NEIGHBOURS, dt=ti.f32)
+    ids = ti.Vector([0] * (MAX_NEIGHBOURS + 1), dt=ti.i32)
+    keys = ti.Vector([0.0] * (MAX_NEIGHBOURS + 1), dt=ti.f32)
     k = 0
     # the 27 cells around as 9 rows along x: cells x-1..x+1 of a row are consecutive in the cell
     # order, so each row is one contiguous range of ``order``
@@ -809,32 +809,28 @@ def _neighbour_list(i: ti.i32, p: ti.template(), order: ti.template(), start: ti
         if cy >= 0 and cz >= 0 and cy < dims[1] and cz < dims[2]:
             row = (cz * dims[1] + cy) * dims[0]
             for q in range(start[row + x_lo], start[row + x_hi] + count[row + x_hi]):
+                # branch-free: every candidate is written to slot k (slot MAX_NEIGHBOURS takes
+                # the overflow), only a neighbour advances k; about a fifth of the candidates are
+                # neighbours, so a branch here is mispredicted often
                 j = order[q]
-                if j != i:
-                    dv = pi - p[j]
-                    d2 = dv.norm_sqr()
-                    if d2 < r2:
-                        if k < MAX_NEIGHBOURS:
-                            ids[k] = j
-                            keys[k] = d2
-                        k += 1
+                dv = pi - p[j]
+                d2 = dv.norm_sqr()
+                slot = ti.min(k, MAX_NEIGHBOURS)
+                ids[slot] = j
+                keys[slot] = d2
+                k += ti.cast((d2 < r2) & (j != i), ti.i32)
     m = ti.min(k, MAX_NEIGHBOURS)
-    # nearest first (stable insertion sort; ~12 entries): every pass accumulates a particle's
-    # contacts in list order, and an order tied to the grid (cells at -x, -y first) drifted
-    # material towards -x and -y (2-6 cm over a 20 cm sweep); distance order has no preferred
-    # direction
-    for a in range(1, m):
-        ja = ids[a]
-        da = keys[a]
-        b = a - 1
-        while b >= 0 and keys[b] > da:
-            ids[b + 1] = ids[b]
-            keys[b + 1] = keys[b]
-            b -= 1
-        ids[b + 1] = ja
-        keys[b + 1] = da
+    # nearest first: every pass accumulates a particle's contacts in list order, and an order tied
+    # to the grid (cells at -x, -y first) drifted material towards -x and -y (2-6 cm over a 20 cm
+    # sweep); distance order has no preferred direction. A stable rank sort, branch-free: entry a
+    # goes to the number of entries nearer than it, or as near and found before it (m^2
+    # comparisons of ~9-16 entries, cheaper than an insertion sort's mispredicted branches)
     for a in range(m):
-        nb[i, a] = ids[a]
+        ka = keys[a]
+        rank = 0
+        for b in range(m):
+            rank += ti.cast((keys[b] < ka) | ((keys[b] == ka) & (b < a)), ti.i32)
+        nb[i, rank] = ids[a]
         lam[i, a] = 0.0
     nnb[i] = m
     return k

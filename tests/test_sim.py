@@ -320,6 +320,32 @@ def test_gpu_sort_matches_the_serial_sort():
             np.testing.assert_array_equal(a, b)
 
 
+def test_overlap_passes_visit_only_what_can_move():
+    """The second and later overlap-bound passes visit only the grains next to one that the pass
+    before moved; the result must be bit-identical to visiting every awake grain in every pass
+    (a squeezed, overlapping packing, so the passes have plenty to do)."""
+    from sandsim.sim import ensure_taichi
+    from sandsim.sim.materials import load_material
+    from sandsim.sim.solver import GranularSolver
+
+    ensure_taichi("cpu")
+    mat = load_material("sand")
+    rng = np.random.default_rng(6)
+    g = np.stack(np.meshgrid(*[np.arange(12)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    pos = (0.2 + 0.0047 * g + rng.normal(0, 3e-4, g.shape)).astype(np.float32)  # 6 % closer than d
+    pos[:, 2] -= 0.2 - 0.003
+    got = []
+    for visit_all in (False, True):
+        solver = GranularSolver(mat, bounds_m=(0.0, 0.5, 0.0, 0.5, 0.6)).build(len(pos))
+        solver.OVERLAP_PASSES_VISIT_ALL = visit_all
+        solver.set_particles(pos)
+        for _ in range(40):
+            solver.substep()
+        got.append(solver.positions(spawn_order=True))
+    assert np.abs(got[0] - pos).max() > 1e-4  # the packing moved
+    np.testing.assert_array_equal(got[0], got[1])
+
+
 def test_woken_grain_falls_like_a_fresh_one():
     """The next substep's prediction is made at the end of a substep; waking grains from outside
     (``wake_all``) must redo it, so a grain woken in mid-air falls exactly like a fresh one."""

@@ -449,21 +449,29 @@ def friction(x: V3A, p: V3A, q: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: F
 
 @ti.func
 def _deep_overlap_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(),
-                       nnb: ti.template(), wsh: ti.template(), lams: ti.template(), act: ti.template(), na: ti.i32,
-                       prm: ti.template(), sleep_steps: ti.i32, ser: ti.template()):
+                       nnb: ti.template(), wsh: ti.template(), lams: ti.template(), mark: ti.template(),
+                       act: ti.template(), na: ti.i32, prm: ti.template(), sleep_steps: ti.i32, ser: ti.template(),
+                       k_pass: ti.template()):
     """After friction, remove only the part of an overlap beyond ``prm[11] * d`` (1 % of d).
 
     Static friction against the table resists the horizontal separation of two bottom-layer
     grains, so a rare pair stayed 2-3 % overlapped and went to sleep that way; this pass bounds
     such pairs without touching ordinary contacts (a full frictionless pass after the friction
     pass made piles creep at 18-25 degrees in an earlier prototype). The shift goes to x and x*
-    alike, so it adds no velocity (a velocity kick here kept single grains jittering)."""
+    alike, so it adds no velocity (a velocity kick here kept single grains jittering).
+
+    Pass ``k_pass`` (1, 2, ...) visits only the grains that pass ``k_pass - 1`` moved or that
+    list one it moved (``mark``, cleared before pass 1; lists are symmetric): any other grain and
+    all its neighbours are where they were when it last found nothing to fix, so it would not
+    move. Exactly the result of visiting every grain (``k_pass = 0``, for tests), at the cost of
+    one pass plus the few grains that move."""
     r, d = prm[0], prm[1]
     tol = prm[11] * d
     ti.loop_config(serialize=ser)
     for kk in range(na):
         i = act[kk]
-        if cnt[i] < sleep_steps:
+        # a mark written by a neighbour during this pass reads as ``k_pass``: still >= k_pass - 1
+        if cnt[i] < sleep_steps and (ti.static(k_pass <= 1) or mark[i] >= k_pass - 1):
             pi = p[i]
             moved = 0
             m = nnb[i]
@@ -481,6 +489,9 @@ def _deep_overlap_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt
                 pi = _static_shapes(_tool_project(pi, x[i], r, prm), r, prm, lams, i, 0)
                 x[i] = x[i] + pi - p[i]  # as in pre-stabilisation: a positional fix, no velocity
                 p[i] = pi
+                mark[i] = k_pass
+                for s in range(m):
+                    mark[nb[i, s]] = k_pass
 
 
 @ti.func
@@ -891,7 +902,8 @@ def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, 
             bsum: IA, n: ti.i32, na_old: ti.i32, rebuild: ti.template(), resort: ti.i32, radius: ti.f64,
             sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(), deep: ti.template(), dt: ti.f32,
             g: ti.f32, vcap: ti.f32,
-            damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template(), par: ti.template()) -> V16:
+            damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template(), par: ti.template(),
+            deep_all: ti.template()) -> V16:
     """One substep after the prediction, fused into one launch (Taichi's per-launch cost, ~0.2 ms
     from Python, and its ~50 us per parallel loop are paid once, or not at all with serial loops):
     the neighbour-list rebuild (with ``rebuild``, see :func:`_rebuild`), shares,
@@ -923,9 +935,14 @@ def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, 
         _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps, ser)
     _snapshot(p, q, act, na, light)
     _friction_pass(x, p, q, cnt, nb, nnb, wsh, lam, lams, flag, act, na, prm, sleep_steps, ser)
-    for _ in ti.static(range(deep)):
+    for kd in ti.static(range(deep)):
         _snapshot(p, q, act, na, light)
-        _deep_overlap_pass(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps, ser)
+        if ti.static(kd == 0):  # ``cid`` is scratch outside the rebuild: the overlap passes' marks
+            ti.loop_config(serialize=light)
+            for kk in range(na):
+                cid[act[kk]] = 0
+        _deep_overlap_pass(x, p, q, cnt, nb, nnb, wsh, lams, cid, act, na, prm, sleep_steps, ser,
+                           ti.static(0 if deep_all else kd + 1))
     _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out, ser)
     moved = _predict(x, p, v, xb, cnt, act, na, dt, g, sleep_steps, light)
     res = V16(0.0)

@@ -366,6 +366,9 @@ class GranularSolver:
     #: on the CPU too, every loop parallel and the sort of the GPU path (tests: the same results);
     #: 2: with the cell slots claimed in reverse particle order, as threads on a GPU may claim them
     GPU_LOOPS_ON_CPU = 0
+    #: every overlap-bound pass visits every awake grain (tests: the same as visiting only those
+    #: next to a grain the previous pass moved, see :func:`kernels._deep_overlap_pass`)
+    OVERLAP_PASSES_VISIT_ALL = False
 
     def _loop_modes(self) -> tuple[bool, bool, int]:
         """``(light, heavy, par)``: whether the light loops (copies, prediction, bounds, counting)
@@ -413,7 +416,7 @@ class GranularSolver:
                         self._list_radius_m, sleep_steps, int(pr.prestab_iterations),
                         int(pr.iterations), int(pr.overlap_passes), dt, pr.gravity_mps2, pr.speed_cap_mps,
                         math.exp(-pr.damping_per_s * dt),
-                        pr.sleep_speed_mps, ser, light, par)
+                        pr.sleep_speed_mps, ser, light, par, bool(self.OVERLAP_PASSES_VISIT_ALL))
         out = res.to_numpy()
         self._last_out = out
         self._moved = float(out[5])

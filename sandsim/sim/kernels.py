@@ -696,10 +696,15 @@ def _rebuild(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
     cell = radius
     dims_f = ti.floor(ext / cell) + 1.0
     if dims_f[0] * dims_f[1] * dims_f[2] > ti.cast(MAX_GRID_CELLS, ti.f64):
-        third = ti.cast(1, ti.f64) / ti.cast(3, ti.f64)
         grow = ti.cast(101, ti.f64) / ti.cast(100, ti.f64)
         vol = (ext[0] + radius) * (ext[1] + radius) * (ext[2] + radius)
-        cell = ti.max(radius, ti.pow(vol / ti.cast(MAX_GRID_CELLS, ti.f64), third) * grow)
+        y = vol / ti.cast(MAX_GRID_CELLS, ti.f64)
+        # the cube root: a single-precision estimate refined by Newton steps in double precision
+        # (Vulkan's SPIR-V has no double-precision pow)
+        c3 = ti.cast(ti.pow(ti.cast(y, ti.f32), 1.0 / 3.0), ti.f64)
+        for _ in ti.static(range(3)):
+            c3 = c3 - (c3 * c3 * c3 - y) / (3.0 * c3 * c3)
+        cell = ti.max(radius, c3 * grow)
         dims_f = ti.floor(ext / cell) + 1.0
     dims = ti.math.ivec3(ti.cast(dims_f[0], ti.i32), ti.cast(dims_f[1], ti.i32), ti.cast(dims_f[2], ti.i32))
     inv_cell = ti.cast(ti.cast(1, ti.f64) / cell, ti.f32)

@@ -47,7 +47,9 @@ class Check:
 
 def _scene(material, **kw):
     from sandsim.sim import Scene
+    from sandsim.sim.runtime import current_arch
 
+    kw.setdefault("arch", current_arch() or "cpu")  # the architecture main() started (arch=...)
     return Scene(material, **kw)
 
 

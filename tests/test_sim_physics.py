@@ -83,3 +83,13 @@ def test_column_collapse_runout_law():
     per seed and taken as the median over seeds 0-2 (exponent 0.5 +- 0.15, prefactor 1.6 +- 30 %)."""
     for c in V.collapse_checks("sand"):
         assert c.passed, (c.row(), c.detail)
+
+
+def test_validation_scenes_use_the_architecture_taichi_runs_on(monkeypatch):
+    """``python -m sandsim.validate arch=vulkan`` starts Taichi on Vulkan; every scene it builds
+    must then ask for that architecture (they asked for the CPU and stopped with "Taichi already
+    runs on 'vulkan'")."""
+    import sandsim.sim.runtime as runtime
+
+    monkeypatch.setattr(runtime, "current_arch", lambda: "vulkan")
+    assert V._scene("sand").solver.arch == "vulkan"

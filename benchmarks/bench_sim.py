@@ -3,6 +3,7 @@ pile, a per-stage breakdown, and (with ``--episode``) the wall time of the defau
 episode. Prints a Markdown block for benchmarks/RESULTS.md ("Simulator" section).
 
     .venv/bin/python benchmarks/bench_sim.py [--particles 10000] [--seconds 0.5] [--episode] [--profile] [--floor]
+                                             [--arch cpu|cuda|vulkan]
 
 ``--profile`` runs Taichi's kernel profiler over the all-awake run and prints the parallel loops
 that take the most time (``substep_..._kernel_N``: the N-th loop of the fused substep; with serial
@@ -16,8 +17,10 @@ iterations of a substep, as bare particle-particle passes (snapshot copy, then e
 applies its contacts one after the other; no shapes, friction, rebuild or update) on the pile's
 own neighbour lists, in Taichi (serial and parallel loops) and, where a C compiler is found, in
 plain C with OpenMP (``benchmarks/floor_pass.c``, ``-O3 -march=native``) on 1 and 2 threads.
-"""
 
+``--arch cuda`` (or ``vulkan``) runs the same benchmark on a GPU, where the goal of 20 M
+particle-iterations/s is meant to be checked (the serial-loop row is then left out).
+"""
 
 import argparse
 import os
@@ -36,8 +39,9 @@ sys.path.insert(0, str(ROOT))
 def settled_scene(n_particles: int, seed: int = 0):
     from sandsim.inits import InitialDistribution
     from sandsim.sim import Scene
+    from sandsim.sim.runtime import current_arch
 
-    scene = Scene("sand")
+    scene = Scene("sand", arch=current_arch() or "cpu")
     volume = n_particles * scene.material.particle_volume_m3 / scene.material.packing_fraction
     init = InitialDistribution("blob1", seed=seed)
     scene.spawn(init, volume, np.random.default_rng(seed), settle=True, max_settle_s=4.0)
@@ -201,9 +205,10 @@ def floor_ms(scene, reps: int = 60) -> dict:
     return out
 
 
-def episode_wall_s() -> tuple[float, str]:
+def episode_wall_s(arch: str = "cpu") -> tuple[float, str]:
     out = Path("/tmp/bench_sim_episode")
-    cmd = [sys.executable, "-m", "sandsim", "+task=letter", "planner=ours", "backend=sim", "progress=false",
+    cmd = [sys.executable, "-m", "sandsim", "+task=letter", "planner=ours", "backend=sim", f"backend.arch={arch}",
+           "progress=false",
            f"hydra.run.dir={out}"]
     t0 = time.perf_counter()
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
@@ -219,10 +224,12 @@ def main() -> None:
     ap.add_argument("--episode", action="store_true", help="also time the default 50-sweep letter episode")
     ap.add_argument("--profile", action="store_true", help="Taichi kernel profiler over the all-awake run")
     ap.add_argument("--floor", action="store_true", help="also time 4 bare contact passes (Taichi and C): the floor")
+    ap.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan"],
+                    help="Taichi architecture (the serial-loop row is CPU only)")
     args = ap.parse_args()
     from sandsim.sim import ensure_taichi
 
-    ensure_taichi("cpu", kernel_profiler=args.profile)
+    arch = ensure_taichi(args.arch, kernel_profiler=args.profile)
     load0 = os.getloadavg()
     scene = settled_scene(args.particles)
     print(f"settled {scene.n} particles, {scene.solver.max_neighbours} max neighbours", flush=True)
@@ -231,7 +238,7 @@ def main() -> None:
 
         ti.profiler.clear_kernel_profiler_info()
     awake = timed_run(scene, args.seconds, sleeping=False)
-    awake_serial = timed_run(scene, args.seconds, sleeping=False, serial=True)
+    awake_serial = timed_run(scene, args.seconds, sleeping=False, serial=True) if arch == "cpu" else None
     if args.profile:
         import taichi as ti
 
@@ -246,7 +253,7 @@ def main() -> None:
 
     threads = cpu_threads()
     lines = [
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Taichi CPU backend; "
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Taichi {arch} backend; "
         f"load average before {load0[0]:.2f} (machine shared with other engineers).",
         f"Scene: settled blob1 pile of {scene.n} sand particles (r = {scene.material.radius_m * 1e3:.1f} mm), "
         f"{p.substep_hz:g} Hz substeps x {p.iterations} iterations (+{p.prestab_iterations} pre-stabilisation, 1 friction pass).",
@@ -257,7 +264,8 @@ def main() -> None:
         f"{awake['rtf']:.2f} | {awake['rebuilds_per_substep']:.2f} | {awake['cores_used']:.2f} |",
         f"| all awake (sleeping off), serial loops | {awake_serial['ms_per_substep']:.2f} | "
         f"{awake_serial['pit_per_s'] / 1e6:.1f} M | {awake_serial['rtf']:.2f} | "
-        f"{awake_serial['rebuilds_per_substep']:.2f} | {awake_serial['cores_used']:.2f} |",
+        f"{awake_serial['rebuilds_per_substep']:.2f} | {awake_serial['cores_used']:.2f} |" if awake_serial else
+        "| all awake (sleeping off), serial loops | - | - | - | - | - |",
         f"| resting pile, sleeping on | {asleep['ms_per_substep']:.2f} | {asleep['pit_per_s'] / 1e6:.1f} M (nominal) | "
         f"{asleep['rtf']:.2f} | {asleep['rebuilds_per_substep']:.2f} | {asleep['cores_used']:.2f} |",
         "",
@@ -279,7 +287,7 @@ def main() -> None:
                   f"| {fmt(floor['taichi_serial'])} | {fmt(floor['taichi_parallel'])} | {fmt(floor['c_1'])} | "
                   f"{fmt(floor['c_2'])} |"]
     if args.episode:
-        wall, line = episode_wall_s()
+        wall, line = episode_wall_s(arch)
         lines += ["", f"Default letter episode (`python -m sandsim +task=letter planner=ours backend=sim`): "
                       f"{wall:.0f} s wall. `{line}`"]
     lines.append(f"Load average after: {os.getloadavg()[0]:.2f}.")

@@ -904,14 +904,14 @@ V16 = ti.types.vector(16, ti.f32)
 def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, x2: V3A, v2: V3A, xa2: V3A,
             cnt2: IA, pid2: IA, cid: IA, perm: IA, order: IA, act: IA, flag: IA, nb: IA2, nnb: IA,
             wsh: FA2, lam: FA2, lams: FA2, count: IA, start: IA, cursor: IA, prm: FA, out: FA, gout: FA,
-            bsum: IA, n: ti.i32, na_old: ti.i32, rebuild: ti.template(), resort: ti.i32, radius: ti.f64,
+            bsum: IA, n: ti.i32, na_old: ti.i32, rebuild: ti.i32, resort: ti.i32, radius: ti.f64,
             sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(), deep: ti.template(), dt: ti.f32,
             g: ti.f32, vcap: ti.f32,
             damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template(), par: ti.template(),
             deep_all: ti.template()) -> V16:
     """One substep after the prediction, fused into one launch (Taichi's per-launch cost, ~0.2 ms
     from Python, and its ~50 us per parallel loop are paid once, or not at all with serial loops):
-    the neighbour-list rebuild (with ``rebuild``, see :func:`_rebuild`), shares,
+    the neighbour-list rebuild (with ``rebuild = 1``, see :func:`_rebuild`), shares,
     pre-stabilisation, contact iterations, friction, deep-overlap bound, velocity update, and
     the prediction of the next substep (Macklin et al. 2014, Alg. 1, lines 1-3, moved to the end
     of the substep before so the rebuild check needs no launch of its own).
@@ -924,12 +924,15 @@ def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, 
     Returns ``out[0:5]`` of :func:`_update`, then 5 the largest distance of a predicted position
     from its place at the last build, 6 the active count, 7 the largest neighbour count of the
     rebuild (0 without one), 8 positions finite at the rebuild (1 without one)."""
+    # without a rebuild, _rebuild gets no particles and does nothing (its loops have empty ranges):
+    # one compiled kernel for both cases, which halves the compile time of a process's first substeps
+    # (an empty parallel loop still costs its dispatch, ~50 us on the CPU, only in parallel mode)
+    na_new, kmax, finite = _rebuild(x, p, q, v, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, xb,
+                                    nb, nnb, lam, count, start, cursor, gout, bsum, n * rebuild, radius,
+                                    sleep_steps, 0, resort, ser, light, par)
     na = na_old
-    kmax, finite = 0, 1
-    if ti.static(rebuild):
-        na, kmax, finite = _rebuild(x, p, q, v, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, xb,
-                                    nb, nnb, lam, count, start, cursor, gout, bsum, n, radius, sleep_steps, 0,
-                                    resort, ser, light, par)
+    if rebuild == 1:
+        na = na_new
     if ti.static(prestab == 0):
         _contact_shares(x, cnt, nb, nnb, wsh, act, na, prm, sleep_steps, ser)
     for it in ti.static(range(prestab)):

@@ -412,7 +412,7 @@ class GranularSolver:
                         self.xa2, self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act,
                         self.flag, self.nb, self.nnb, self.wsh, self.lam, self.lams, self.cell_count,
                         self.cell_start, self.cell_cursor, prm, self.out, self.gout, self.bsum, self.n, self.na,
-                        bool(rebuild), int(resort),
+                        int(rebuild), int(resort),
                         self._list_radius_m, sleep_steps, int(pr.prestab_iterations),
                         int(pr.iterations), int(pr.overlap_passes), dt, pr.gravity_mps2, pr.speed_cap_mps,
                         math.exp(-pr.damping_per_s * dt),

@@ -897,18 +897,15 @@ def max_overlap(x: V3A, nb: IA2, nnb: IA, n: ti.i32, d: ti.f32, out: FA):
             ti.atomic_max(out[1], 0.5 * d - x[i].z)
 
 
-V16 = ti.types.vector(16, ti.f32)
-
-
 @ti.kernel
 def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, x2: V3A, v2: V3A, xa2: V3A,
             cnt2: IA, pid2: IA, cid: IA, perm: IA, order: IA, act: IA, flag: IA, nb: IA2, nnb: IA,
             wsh: FA2, lam: FA2, lams: FA2, count: IA, start: IA, cursor: IA, prm: FA, out: FA, gout: FA,
-            bsum: IA, n: ti.i32, na_old: ti.i32, rebuild: ti.i32, resort: ti.i32, radius: ti.f64,
+            bsum: IA, res: FA, n: ti.i32, na_old: ti.i32, rebuild: ti.i32, resort: ti.i32, radius: ti.f64,
             sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(), deep: ti.template(), dt: ti.f32,
             g: ti.f32, vcap: ti.f32,
             damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template(), par: ti.template(),
-            deep_all: ti.template()) -> V16:
+            deep_all: ti.template()):
     """One substep after the prediction, fused into one launch (Taichi's per-launch cost, ~0.2 ms
     from Python, and its ~50 us per parallel loop are paid once, or not at all with serial loops):
     the neighbour-list rebuild (with ``rebuild = 1``, see :func:`_rebuild`), shares,
@@ -921,9 +918,10 @@ def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, 
     number of threads (bit-identical serial and on 2 CPU threads, tested). In-place (Gauss-Seidel)
     sweeps, tried first, drifted piles towards the start of the order and raced on several threads.
 
-    Returns ``out[0:5]`` of :func:`_update`, then 5 the largest distance of a predicted position
-    from its place at the last build, 6 the active count, 7 the largest neighbour count of the
-    rebuild (0 without one), 8 positions finite at the rebuild (1 without one)."""
+    Writes to ``res`` (on the CPU a NumPy array, read in place: returning a 16-vector cost ~90 us
+    per launch) ``out[0:5]`` of :func:`_update`, then 5 the largest distance of a predicted
+    position from its place at the last build, 6 the active count, 7 the largest neighbour count
+    of the rebuild (0 without one), 8 positions finite at the rebuild (1 without one)."""
     # without a rebuild, _rebuild gets no particles and does nothing (its loops have empty ranges):
     # one compiled kernel for both cases, which halves the compile time of a process's first substeps
     # (an empty parallel loop still costs its dispatch, ~50 us on the CPU, only in parallel mode)
@@ -953,11 +951,9 @@ def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, 
                            ti.static(0 if deep_all else kd + 1))
     _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out, ser)
     moved = _predict(x, p, v, xb, cnt, act, na, dt, g, sleep_steps, light)
-    res = V16(0.0)
     for a in ti.static(range(5)):
         res[a] = out[a]
     res[5] = moved
     res[6] = ti.cast(na, ti.f32)
     res[7] = ti.cast(kmax, ti.f32)
     res[8] = ti.cast(finite, ti.f32)
-    return res

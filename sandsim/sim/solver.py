@@ -198,6 +198,8 @@ class GranularSolver:
         self.prm = ti.ndarray(ti.f32, 64)
         self.cell_count, self.cell_start, self.cell_cursor = (ti.ndarray(ti.i32, MAX_GRID_CELLS) for _ in range(3))
         self.gout = ti.ndarray(ti.f32, 8)
+        self._res = np.zeros(16, dtype=np.float32)  # substep results; a device array off the CPU
+        self.res = ti.ndarray(ti.f32, 16)
         self.bsum = ti.ndarray(ti.i32, max(c, MAX_GRID_CELLS) // K.SCAN_BLOCK + 1)  # block sums of the parallel scans
         self._predicted = None
         self.nnb.fill(0)
@@ -393,7 +395,9 @@ class GranularSolver:
         r = self.material.radius_m
         light, ser, par = self._loop_modes()
         prm = self._prm  # on the CPU the kernel reads the NumPy array in place (no upload launch)
+        res = self._res  # ... and writes its results into one
         if current_arch() != "cpu":
+            res = self.res
             prm = self.prm
             if self._prm_dirty:
                 self.prm.from_numpy(self._prm)
@@ -408,16 +412,16 @@ class GranularSolver:
         rebuild = bool(self._force_rebuild or self._last_out[4] > 0
                        or self._moved + 0.1 * r > 0.5 * pr.skin_radii * r)
         resort = rebuild and self.rebuilds % self.RESORT_EVERY == 0
-        res = K.substep(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.pid, self.x2, self.v2,
-                        self.xa2, self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act,
-                        self.flag, self.nb, self.nnb, self.wsh, self.lam, self.lams, self.cell_count,
-                        self.cell_start, self.cell_cursor, prm, self.out, self.gout, self.bsum, self.n, self.na,
-                        int(rebuild), int(resort),
-                        self._list_radius_m, sleep_steps, int(pr.prestab_iterations),
-                        int(pr.iterations), int(pr.overlap_passes), dt, pr.gravity_mps2, pr.speed_cap_mps,
-                        math.exp(-pr.damping_per_s * dt),
-                        pr.sleep_speed_mps, ser, light, par, bool(self.OVERLAP_PASSES_VISIT_ALL))
-        out = res.to_numpy()
+        K.substep(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.pid, self.x2, self.v2,
+                  self.xa2, self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act,
+                  self.flag, self.nb, self.nnb, self.wsh, self.lam, self.lams, self.cell_count,
+                  self.cell_start, self.cell_cursor, prm, self.out, self.gout, self.bsum, res, self.n, self.na,
+                  int(rebuild), int(resort),
+                  self._list_radius_m, sleep_steps, int(pr.prestab_iterations),
+                  int(pr.iterations), int(pr.overlap_passes), dt, pr.gravity_mps2, pr.speed_cap_mps,
+                  math.exp(-pr.damping_per_s * dt),
+                  pr.sleep_speed_mps, ser, light, par, bool(self.OVERLAP_PASSES_VISIT_ALL))
+        out = res.copy() if res is self._res else res.to_numpy()
         self._last_out = out
         self._moved = float(out[5])
         self._predicted = key

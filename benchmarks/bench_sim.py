@@ -260,7 +260,7 @@ def main() -> None:
         "",
         "| mode | ms / substep | particle-iterations / s | real-time factor | rebuilds / substep | cores used |",
         "|---|---|---|---|---|---|",
-        f"| all awake (sleeping off), {threads} threads | {awake['ms_per_substep']:.2f} | {awake['pit_per_s'] / 1e6:.1f} M | "
+        f"| all awake (sleeping off), {f'{threads} threads' if arch == 'cpu' else arch} | {awake['ms_per_substep']:.2f} | {awake['pit_per_s'] / 1e6:.1f} M | "
         f"{awake['rtf']:.2f} | {awake['rebuilds_per_substep']:.2f} | {awake['cores_used']:.2f} |",
         f"| all awake (sleeping off), serial loops | {awake_serial['ms_per_substep']:.2f} | "
         f"{awake_serial['pit_per_s'] / 1e6:.1f} M | {awake_serial['rtf']:.2f} | "

@@ -102,9 +102,10 @@ def stage_breakdown(scene, steps: int = 100) -> dict:
         acc[name] += time.perf_counter() - a
         return res
 
+    light = s._loop_modes()[0]  # serial on the CPU, parallel on a GPU
     for _ in range(steps):
         t("predict", lambda: K.predict(s.x, s.p, s.v, s.xb, s.cnt, s.act, s.na, dt, pr.gravity_mps2, big,
-                                       True))
+                                       light))
         t("rebuild", s.rebuild)
         a = (s.act, s.na)
         t("shares", lambda: K.contact_shares(s.x, s.cnt, s.nb, s.nnb, s.wsh, *a, P, big))

@@ -21,7 +21,7 @@ import numpy as np
 from planners.heightmap import HeightMap
 from sandsim import font, shapes
 
-__all__ = ["Task", "Gather", "Separate", "Letter", "Image", "mask_profile"]
+__all__ = ["Task", "Gather", "Separate", "Letter", "Image", "mask_profile", "nominal_centres"]
 
 
 class Task:
@@ -58,10 +58,18 @@ class Task:
 
 
 class Separate(Task):
-    """``n`` equal disks of ``radius_m`` at least ``gap_m`` apart (``n = 1`` is GATHER)."""
+    """``n`` equal disks of ``radius_m`` at least ``gap_m`` apart (``n = 1`` is GATHER).
 
-    def __init__(self, n: int = 2, radius_m: float = 0.06, gap_m: float = 0.04, **kw):
+    ``nominal=False`` (the paper's simulation study): the centres are drawn at random from the target
+    seed. ``nominal=True`` (the paper's hardware experiments, Sec. V-E: "the respective nominal target
+    shapes"): fixed, symmetric centres, see :func:`nominal_centres`."""
+
+    def __init__(self, n: int = 2, radius_m: float = 0.06, gap_m: float = 0.04, nominal: bool = False,
+                 **kw):
         super().__init__(**kw)
+        if not isinstance(nominal, bool):
+            raise ValueError(f"task.nominal must be true or false, got {nominal!r}")
+        self.nominal = nominal
         if int(n) < 1:
             raise ValueError(f"task.n must be a positive number of disks, got {n!r}")
         if not radius_m > 0:
@@ -71,13 +79,49 @@ class Separate(Task):
         self.n, self.radius_m, self.gap_m = int(n), float(radius_m), float(gap_m)
 
     def profile(self, extent_m, rng):
-        centres = shapes.sample_separated_centres(
-            rng, self.n, self.radius_m, extent_m, self.margin_m, self.gap_m, f"task={self.name}")
+        if self.nominal:
+            centres = nominal_centres(self.n, self.radius_m, extent_m, self.margin_m, self.gap_m,
+                                      f"task={self.name}")
+        else:
+            centres = shapes.sample_separated_centres(
+                rng, self.n, self.radius_m, extent_m, self.margin_m, self.gap_m, f"task={self.name}")
         self.centres_m = centres
         return shapes.union([shapes.disk(*c, self.radius_m) for c in centres])
 
     def describe(self):
-        return {"task": self.name, "n": self.n, "radius_m": self.radius_m}
+        return {"task": self.name, "n": self.n, "radius_m": self.radius_m, "nominal": self.nominal}
+
+
+def nominal_centres(n: int, radius_m: float, extent_m, margin_m: float, gap_m: float, what: str) -> np.ndarray:
+    """Fixed, symmetric disk centres (metres) for the nominal targets of the hardware experiments.
+
+    With workspace centre ``c`` and ``q`` a quarter of its shorter side: ``n = 1`` the centre;
+    ``n = 2`` at ``c +- (q, 0)``; ``n = 4`` at the quarter points ``c + (+-q, +-q)``; any other ``n``
+    evenly on a circle of radius ``q`` about ``c``, the first at ``+y``. A layout whose disks leave
+    the workspace (shrunk by ``margin_m``) or come closer than ``gap_m`` is refused."""
+    x_min, x_max, y_min, y_max = extent_m
+    c = np.array([(x_min + x_max) / 2, (y_min + y_max) / 2])
+    q = min(x_max - x_min, y_max - y_min) / 4
+    if n == 1:
+        centres = c[None, :]
+    elif n == 2:
+        centres = np.array([c + (-q, 0.0), c + (q, 0.0)])
+    elif n == 4:
+        centres = np.array([c + (sx * q, sy * q) for sy in (-1, 1) for sx in (-1, 1)])
+    else:
+        a = np.pi / 2 + 2 * np.pi * np.arange(n) / n
+        centres = c + q * np.stack([np.cos(a), np.sin(a)], axis=1)
+    lo = np.array([x_min, y_min]) + radius_m + margin_m
+    hi = np.array([x_max, y_max]) - radius_m - margin_m
+    if np.any(centres < lo - 1e-12) or np.any(centres > hi + 1e-12):
+        raise ValueError(f"{what}: the nominal layout of {n} disks of radius {radius_m} m does not fit in the "
+                         f"workspace with task.margin_m={margin_m}; use a smaller task.radius_m")
+    for i in range(n):
+        for j in range(i):
+            if np.linalg.norm(centres[i] - centres[j]) < 2 * radius_m + gap_m - 1e-12:
+                raise ValueError(f"{what}: the nominal disks of radius {radius_m} m overlap or come closer "
+                                 f"than task.gap_m={gap_m} m; use a smaller task.radius_m")
+    return centres
 
 
 class Gather(Separate):

@@ -56,7 +56,9 @@ def _groups_in_root_defaults() -> set[str]:
 
 # -- composing -----------------------------------------------------------------------------------
 
-GROUPS = sorted(p.name for p in CONF.iterdir() if p.is_dir() and p.name not in ("hydra", "experiment"))
+# experiment and nominal are global-package groups (presets that set several groups), tested on their own
+GROUPS = sorted(p.name for p in CONF.iterdir()
+                if p.is_dir() and p.name not in ("hydra", "experiment", "nominal"))
 
 
 @pytest.mark.parametrize("group", GROUPS)
@@ -73,6 +75,24 @@ def test_every_group_option_composes(group):
         assert choice == opt
 
 
+def test_nominal_targets_compose_on_their_own_and_are_fixed():
+    """``+nominal=X`` picks the task and its fixed layout (the paper's hardware targets)."""
+    assert set(_options("nominal")) == {"gather", "sep2", "sep4", "letter_E", "letter_T", "letter_H"}
+    for opt in _options("nominal"):
+        cfg = _compose([f"+nominal={opt}"])
+        assert cfg.task.name == opt
+        if not opt.startswith("letter"):
+            assert cfg.task.nominal is True
+    centres = []
+    for seed in (0, 7):
+        ep = build(_compose(["+nominal=sep4", f"seed={seed}", *BASE]))
+        ep.world.reset(ep.init)
+        ep.task.target(ep.world.observe(), np.random.default_rng(seed))
+        centres.append(ep.task.centres_m)
+    np.testing.assert_allclose(centres[0], centres[1])
+    np.testing.assert_allclose(centres[0], [[0.125, 0.125], [0.375, 0.125], [0.125, 0.375], [0.375, 0.375]])
+
+
 @pytest.mark.parametrize("launcher", ["basic", "joblib", "submitit_local", "submitit_slurm", "slurm"])
 def test_launcher_configs_compose(launcher):
     cfg = _compose(["+experiment=smoke", f"hydra/launcher={launcher}"], hydra_cfg=True)
@@ -83,25 +103,48 @@ def test_launcher_configs_compose(launcher):
 
 
 def test_presets_expand_to_the_papers_grids():
-    assert set(_options("experiment")) >= {"table1", "table2", "letters", "smoke"}
+    assert set(_options("experiment")) >= {"table1", "table2", "letters", "smoke", "materials"}
     t1 = _grid("table1")
-    assert len(t1) == 5 * 10 * 3                    # inits x gather targets x planners
+    assert len(t1) == 5 * 10 * 4                    # inits x gather targets x planners (+ OURS as in the paper)
+    assert {o for job in t1 for o in job if o.startswith("planner=")} == {
+        f"planner={p}" for p in ("ours", "max_ot", "diff_map", "ours_paper")}
     t2 = _grid("table2")
     assert len(t2) == 3 * 5 * 3 * 3                 # SEP-2/3/4 x inits x 3 targets x planners
     letters = _grid("letters")
-    assert len(letters) == 6 * 3
+    assert len(letters) == 6 * 4
     assert {o for job in letters for o in job if o.startswith("task.letter=")} == {
         f"task.letter={c}" for c in "ETHASL"}
     assert len(_grid("smoke")) == 4
     # the paper's budgets: 30 sweeps from blob1/blob2/gaussian, 50 from blob4/uniform and for letters
     budgets = {}
-    for job in t1[::3] + t2[::9] + letters[:1]:
+    for job in t1[::4] + t2[::9] + letters[:1]:
         ep = build(_compose([*job, *BASE]))
         budgets[(ep.meta["task"][:6], ep.meta["init"])] = ep.sweeps
     assert budgets[("gather", "blob1")] == budgets[("gather", "gaussian")] == 30
     assert budgets[("gather", "blob4")] == budgets[("gather", "uniform")] == 50
     assert budgets[("sep2", "blob2")] == 30 and budgets[("sep2", "uniform")] == 50
     assert budgets[("letter", "blob1")] == 50
+
+
+def test_materials_preset_runs_the_nominal_targets_on_every_material():
+    grid = _grid("materials")
+    assert len(grid) == 6 * 4 * 3 * 3                # targets x materials x planners x seeds
+    assert {o for job in grid for o in job if o.startswith("material=")} == {
+        f"material={m}" for m in ("sand", "gravel", "grit", "wood_chips")}
+    seen = {}
+    for job in grid[::4]:                             # every (target, material), several seeds
+        ep = build(_compose([*job, *BASE]))
+        assert ep.meta["init"] == "blob1"
+        ep.world.reset(ep.init)
+        initial = ep.world.observe()
+        target = ep.task.target(initial, np.random.default_rng([int(ep.seed), 1]))
+        seen.setdefault(ep.meta["task"], []).append((ep.sweeps, target.heights_m))
+    assert set(seen) == {"gather", "sep2", "sep4", "letter_E", "letter_T", "letter_H"}
+    for task, runs in seen.items():
+        assert {s for s, _ in runs} == {50 if task.startswith("letter") else 30}
+        # nominal targets: the same layout whatever the seed or material (up to the volume scale)
+        shapes = [h > 0 for _, h in runs]
+        assert all(np.array_equal(shapes[0], m) for m in shapes[1:]), task
 
 
 def test_gather_targets_differ_by_seed_and_agree_across_planners_and_inits():

@@ -162,3 +162,24 @@ def test_negative_sizes_rejected():
         Letter(size_m=-1)
     with pytest.raises(ValueError, match="pile_radius_m"):
         InitialDistribution("blob1", pile_radius_m=-0.1)
+
+
+def test_nominal_layouts_are_symmetric_and_refused_when_they_do_not_fit(current, rng):
+    from sandsim.tasks import Gather, Separate, nominal_centres
+    ext = current.grid.extent_m
+    cx, cy = (ext[0] + ext[1]) / 2, (ext[2] + ext[3]) / 2
+    g = Gather(nominal=True)
+    g.target(current, rng)
+    np.testing.assert_allclose(g.centres_m, [[cx, cy]])
+    s2 = Separate(n=2, radius_m=0.065, nominal=True)
+    t = s2.target(current, rng)
+    np.testing.assert_allclose(s2.centres_m.mean(axis=0), [cx, cy])
+    np.testing.assert_allclose(t.heights_m, t.heights_m[:, ::-1])    # mirror-symmetric about the centre
+    c3 = nominal_centres(3, 0.055, ext, 0.02, 0.04, "task=sep3")
+    np.testing.assert_allclose(np.linalg.norm(c3 - [cx, cy], axis=1), (ext[1] - ext[0]) / 4)
+    with pytest.raises(ValueError, match="task.radius_m"):
+        nominal_centres(4, 0.12, ext, 0.02, 0.04, "task=sep4")          # overlapping disks
+    with pytest.raises(ValueError, match="does not fit"):
+        nominal_centres(2, 0.12, ext, 0.02, 0.0, "task=sep2")          # off the table
+    with pytest.raises(ValueError, match="task.nominal"):
+        Separate(n=2, nominal="yes")

@@ -6,3 +6,4 @@ radius_m: 0.065
 gap_m: 0.04          # smallest gap between disks, m
 margin_m: 0.02
 seed: null
+nominal: false       # true: the fixed, symmetric layout of the paper's hardware runs (sandsim.tasks.nominal_centres)

@@ -1,0 +1,7 @@
+# @package _global_
+# The letter T of the paper's hardware experiments (letters are always centred: the nominal target).
+defaults:
+  - /task: letter
+
+task:
+  letter: T

@@ -14,6 +14,15 @@ writes into ``<multirun dir>/report/`` (or ``--out``):
 * ``fig_<table>_<init>.png``: EMD (mm) and IoU against the sweep number, median line and 5-95 %
   band per planner (Fig. 5; green OURS, red MAX-OT, blue DIFF-MAP). A run that stopped early because
   the target was reached keeps its last value for the remaining sweeps.
+* Against the paper (Tables I and II): for each GATHER and separation row, our median final EMD over
+  our median initial EMD next to the paper's same ratio (:data:`PAPER_RATIOS`), in ``report.md`` and
+  ``paper_<table>.csv``. Only medians are compared: the paper's quantile brackets do not bracket its
+  medians (e.g. Table I, 1-blob, INITIAL 2.9 [10.6, 23.1]), so they cannot be read as its spread.
+* ``fig_letters_grid.png``: the final height map of every letter (rows) for each planner (columns)
+  beside its target; with several seeds, the run with the median final EMD is shown.
+
+Runs that differ in ``material`` (and in nothing else but the table axes) are grouped by material:
+one table per material with one row per task and initial distribution, and the figures per material.
 
 EMD is the 1-Wasserstein distance between the normalised height maps with Euclidean ground cost in
 metres (:func:`planners.metrics.emd_mm`), shown in mm; IoU uses the runs' ``iou_threshold_m``.
@@ -22,6 +31,9 @@ Run states: *finished* (``summary.json``), *failed* (``failed.json``), *unfinish
 neither: interrupted), *not started* (in the grid of ``multirun.yaml`` but no folder). A folder with no
 runs, or runs whose configurations differ in more than the table axes (task, init, planner, seed), is
 refused with a message that says why (:class:`ReportError`, exit status 2).
+``runs.csv`` has one row per run; its ``overrides`` column is the space-separated override list that
+re-runs that one episode with ``python -m sandsim`` (the job's ``.hydra/overrides.yaml`` without
+``hydra`` keys).
 """
 
 from __future__ import annotations
@@ -31,6 +43,7 @@ import csv
 import io
 import json
 import re
+import shlex
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,7 +54,7 @@ from sandsim.io import atomic_write_bytes, atomic_write_text
 from sandsim.orchestration import comparable_config, config_differences
 
 __all__ = ["ReportError", "RunRecord", "collect_runs", "check_consistent", "build_tables", "write_report",
-           "main", "PLANNER_LABELS"]
+           "main", "PLANNER_LABELS", "PAPER_RATIOS", "paper_comparison", "ratio_of_medians"]
 
 PLANNER_LABELS = {"ours": "OURS", "max_ot": "MAX-OT", "diff_map": "DIFF-MAP", "ours_paper": "OURS (paper)"}
 PLANNER_COLOURS = {"ours": "tab:green", "max_ot": "tab:red", "diff_map": "tab:blue", "ours_paper": "tab:olive"}
@@ -49,7 +62,24 @@ INIT_LABELS = {"blob1": "1-blob", "blob2": "2-blobs", "blob4": "4-blobs", "gauss
 INIT_ORDER = ["blob1", "blob2", "blob4", "gaussian", "uniform"]
 QUANTILES = (50.0, 5.0, 95.0)
 #: config keys the tables vary over; everything else must agree across the runs of one report
-AXES = ("seed", "task", "planner", "init")
+AXES = ("seed", "task", "planner", "init", "material")
+
+#: The paper's median final EMD over its median initial EMD (Tables I and II of Alatur et al.), per
+#: (table, init) and planner: e.g. Table I, 1-blob: OURS 1.2 / 2.9 = 0.41.
+PAPER_RATIOS = {
+    ("gather", "blob1"): {"ours": 0.41, "max_ot": 0.93, "diff_map": 1.28},
+    ("gather", "blob2"): {"ours": 0.11, "max_ot": 0.64, "diff_map": 0.44},
+    ("gather", "blob4"): {"ours": 0.07, "max_ot": 0.59, "diff_map": 0.42},
+    ("gather", "gaussian"): {"ours": 0.16, "max_ot": 1.05, "diff_map": 0.80},
+    ("gather", "uniform"): {"ours": 0.07, "max_ot": 1.10, "diff_map": 0.68},
+    ("separation", "blob1"): {"ours": 0.17, "max_ot": 0.37, "diff_map": 0.42},
+    ("separation", "blob2"): {"ours": 0.33, "max_ot": 0.60, "diff_map": 0.78},
+    ("separation", "blob4"): {"ours": 0.18, "max_ot": 0.63, "diff_map": 0.68},
+    ("separation", "gaussian"): {"ours": 0.43, "max_ot": 0.90, "diff_map": 0.84},
+    ("separation", "uniform"): {"ours": 0.30, "max_ot": 1.02, "diff_map": 1.07},
+}
+#: which of the paper's columns a planner of ours is compared with
+PAPER_COLUMN = {"ours": "ours", "ours_paper": "ours", "max_ot": "max_ot", "diff_map": "diff_map"}
 SKIP_DIRS = {"report", ".submitit", ".hydra"}
 
 
@@ -74,9 +104,27 @@ class RunRecord:
         return self.summary.get(k, default)
 
     @property
+    def task_seed(self):
+        return (self.config.get("task") or {}).get("seed")
+
+    @property
     def identity(self) -> tuple:
-        task_seed = (self.config.get("task") or {}).get("seed")
-        return (self.key("task"), self.key("planner"), self.key("init"), self.key("seed"), task_seed)
+        return (self.key("task"), self.key("planner"), self.key("init"), self.key("seed"), self.task_seed,
+                self.key("material"))
+
+    @property
+    def overrides(self) -> list[str]:
+        """The job's command-line overrides without ``hydra`` keys (re-run: ``python -m sandsim <these>``)."""
+        if self.path is None:
+            return [o for o in self.name.split() if not _is_hydra_override(o)]
+        return [o for o in (_overrides(self.path, sort=False) or ()) if not _is_hydra_override(o)]
+
+    @property
+    def experiment(self) -> str:
+        for o in self.overrides:
+            if o.lstrip("+").startswith("experiment="):
+                return o.split("=", 1)[1]
+        return ""
 
 
 # -- collecting --------------------------------------------------------------------------------------
@@ -109,13 +157,19 @@ def _read_json(path: Path, what: str) -> dict:
         raise ReportError(f"{path}: cannot read the {what} ({exc})") from None
 
 
-def _overrides(d: Path) -> tuple[str, ...] | None:
+def _overrides(d: Path, sort: bool = True) -> tuple[str, ...] | None:
     p = d / ".hydra" / "overrides.yaml"
     if not p.is_file():
         return None
     from omegaconf import OmegaConf
 
-    return tuple(sorted(str(o) for o in OmegaConf.load(p)))
+    items = [str(o) for o in OmegaConf.load(p)]
+    return tuple(sorted(items)) if sort else tuple(items)
+
+
+def _is_hydra_override(o: str) -> bool:
+    key = o.lstrip("+~").split("=", 1)[0]
+    return key == "hydra" or key.startswith("hydra.") or key.startswith("hydra/")
 
 
 def expected_jobs(root: Path) -> list[tuple[str, ...]] | None:
@@ -187,14 +241,14 @@ def check_consistent(records: list[RunRecord]) -> None:
         c = comparable_config(r.config)
         shared = {k: v for k, v in c.items() if k not in AXES}
         groups.setdefault("the shared settings", {}).setdefault("", []).append((shared, r.name))
-        for axis in ("planner", "init", "task"):
+        for axis in ("planner", "init", "task", "material"):
             node = dict(c.get(axis) or {})
             node.pop("seed", None)
             groups.setdefault(axis, {}).setdefault(str(node.get("name")), []).append((node, r.name))
         if r.identity in ident:
             raise ReportError(
                 f"cannot tabulate: runs {ident[r.identity]} and {r.name} are the same job "
-                f"(task, planner, init, seed, task.seed = {r.identity}); keep one of them")
+                f"(task, planner, init, seed, task.seed, material = {r.identity}); keep one of them")
         ident[r.identity] = r.name
     problems = []
     for axis, by_name in groups.items():
@@ -208,7 +262,8 @@ def check_consistent(records: list[RunRecord]) -> None:
                     break
     if problems:
         raise ReportError("cannot tabulate: the runs mix configurations (a table cell pools runs that differ "
-                          "only in task target, init, planner and seed):\n  " + "\n  ".join(problems)
+                          "only in task target, init, planner and seed; tables are split by material):\n  "
+                          + "\n  ".join(problems)
                           + "\nReport each configuration's runs from its own folder.")
 
 
@@ -270,22 +325,63 @@ def _row_order(rows) -> list[str]:
     return sorted(rows, key=rank)
 
 
-def build_tables(records: list[RunRecord]) -> list[Table]:
+def _materials(records: list[RunRecord]) -> list[str]:
+    return sorted({str(r.key("material")) for r in records if r.state == "finished" and r.key("material")})
+
+
+TASK_ORDER = ["gather", "sep2", "sep3", "sep4"]
+
+
+def _material_row(r: RunRecord) -> str:
+    """Row label of a run in a per-material table: task and initial distribution."""
+    task = str(r.key("task"))
+    label = f"letter {task[len('letter_'):]}" if task.startswith("letter_") else task
+    return f"{label} ({INIT_LABELS.get(r.key('init'), r.key('init'))})"
+
+
+def _material_row_rank(row: str):
+    task, _, init = row.partition(" (")
+    if task in TASK_ORDER:
+        t = (0, TASK_ORDER.index(task), "")
+    elif task.startswith("letter ") and task[7:] in LETTER_ORDER:
+        t = (1, LETTER_ORDER.index(task[7:]), "")
+    else:
+        t = (2, 0, task)
+    inits = [INIT_LABELS[i] for i in INIT_ORDER]
+    i = init.rstrip(")")
+    return (*t, inits.index(i) if i in inits else len(inits), i)
+
+
+def _groups(records: list[RunRecord]) -> dict[str, tuple[str, list[RunRecord], object]]:
+    """Table key -> (title, finished runs, row function). One table per paper table; with runs on
+    several materials, one table per material instead, rows = task and initial distribution."""
     finished = [r for r in records if r.state == "finished"]
-    by_table: dict[str, list[RunRecord]] = {}
-    titles = {}
+    out: dict[str, tuple[str, list[RunRecord], object]] = {}
+    if len(_materials(records)) > 1:
+        for r in finished:
+            m = str(r.key("material"))
+            out.setdefault(f"material_{m}", (f"Material {m}: final EMD (mm) by task", [], _material_row))[1].append(r)
+        return out
     for r in finished:
         key, title = table_of(r.key("task"))
-        by_table.setdefault(key, []).append(r)
-        titles[key] = title
+        out.setdefault(key, (title, [], lambda run, k=key: _row_of(run, k)))[1].append(r)
+    return out
+
+
+def build_tables(records: list[RunRecord]) -> list[Table]:
+    groups = _groups(records)
     tables = []
-    for key in sorted(by_table, key=lambda k: ({"gather": 0, "separation": 1, "letters": 2}.get(k, 3), k)):
-        runs = by_table[key]
-        rows = _row_order({_row_of(r, key) for r in runs})
+    order = {"gather": 0, "separation": 1, "letters": 2}
+    for key in sorted(groups, key=lambda k: (order.get(k, 3), k)):
+        title, runs, row_of = groups[key]
+        if key.startswith("material_"):
+            rows = sorted({row_of(r) for r in runs}, key=_material_row_rank)
+        else:
+            rows = _row_order({row_of(r) for r in runs})
         planners = _planner_order({r.key("planner") for r in runs})
         cells, iou = {}, {}
         for row in rows:
-            in_row = [r for r in runs if _row_of(r, key) == row]
+            in_row = [r for r in runs if row_of(r) == row]
             starts = {}
             for r in in_row:  # one initial EMD per starting configuration, whichever planner ran it
                 starts.setdefault(r.identity[:1] + r.identity[2:], r.key("initial_emd_mm"))
@@ -294,8 +390,69 @@ def build_tables(records: list[RunRecord]) -> list[Table]:
                 mine = [r for r in in_row if r.key("planner") == p]
                 cells[(row, p)] = stats(r.key("final_emd_mm") for r in mine)
                 iou[(row, p)] = stats(r.key("final_iou") for r in mine)["median"]
-        tables.append(Table(key, titles[key], rows, planners, cells, iou))
+        tables.append(Table(key, title, rows, planners, cells, iou))
     return tables
+
+
+def ratio_of_medians(t: Table, row: str, planner: str) -> float:
+    """Median final EMD over median initial EMD of a row (the paper's Tables I/II, read as a ratio)."""
+    init, final = t.cells[(row, "initial")], t.cells[(row, planner)]
+    if not init["n"] or not final["n"] or not init["median"] > 0:
+        return float("nan")
+    return final["median"] / init["median"]
+
+
+def paper_comparison(t: Table) -> list[dict]:
+    """Per row of a GATHER or separation table: our ratio of medians and the paper's, per planner."""
+    out = []
+    for row in t.rows:
+        paper = PAPER_RATIOS.get((t.key, row))
+        if paper is None:
+            continue
+        for p in t.planners:
+            col = PAPER_COLUMN.get(p)
+            ours = ratio_of_medians(t, row, p)
+            out.append({"table": t.key, "row": row, "planner": p, "n": t.cells[(row, p)]["n"],
+                        "ratio": ours, "paper_ratio": paper.get(col, float("nan")) if col else float("nan")})
+    return out
+
+
+def paper_markdown(t: Table) -> str:
+    rows = paper_comparison(t)
+    if not rows:
+        return ""
+    planners = [p for p in t.planners if any(r["planner"] == p for r in rows)]
+    head = [""] + [f"{PLANNER_LABELS.get(p, p.upper())} ours / paper" for p in planners]
+    lines = [f"#### {t.title.split(',')[0]} against the paper: median final EMD / median initial EMD", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in t.rows:
+        mine = {r["planner"]: r for r in rows if r["row"] == row}
+        if not mine:
+            continue
+        cells = []
+        for p in planners:
+            r = mine.get(p)
+            if r is None or np.isnan(r["ratio"]):
+                cells.append("-")
+                continue
+            paper = "-" if np.isnan(r["paper_ratio"]) else f"{r['paper_ratio']:.2f}"
+            mark = " (at or below)" if not np.isnan(r["paper_ratio"]) and r["ratio"] <= r["paper_ratio"] else ""
+            cells.append(f"{r['ratio']:.2f} / {paper}{mark if p in ('ours', 'ours_paper') else ''}")
+        lines.append(f"| **{INIT_LABELS.get(row, row)}** | " + " | ".join(cells) + " |")
+    lines += ["", "The paper's ratios are its median final EMD over its median INITIAL EMD (Tables I and II). "
+              "Only medians are compared: the paper's 5 %/95 % brackets do not bracket its medians "
+              "(e.g. Table I, 1-blob: INITIAL 2.9 [10.6, 23.1]), so they cannot be read as its spread. "
+              "OURS (paper) is compared with the paper's OURS column."]
+    return "\n".join(lines) + "\n"
+
+
+def paper_csv(t: Table) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["table", "row", "planner", "n", "ratio_of_medians", "paper_ratio"])
+    for r in paper_comparison(t):
+        w.writerow([r["table"], r["row"], r["planner"], r["n"], _num(r["ratio"]), _num(r["paper_ratio"])])
+    return buf.getvalue()
 
 
 def _fmt_cell(s: dict, bold: bool = False, n_full: int | None = None) -> str:
@@ -339,16 +496,23 @@ def _num(x) -> str:
     return "" if x is None or (isinstance(x, float) and np.isnan(x)) else repr(round(float(x), 9))
 
 
-RUN_COLUMNS = ["run", "state", "task", "planner", "init", "seed", "backend", "sweeps_done", "sweeps",
-               "initial_emd_mm", "final_emd_mm", "initial_iou", "final_iou", "status", "error"]
+RUN_COLUMNS = ["experiment", "task", "task_seed", "init", "planner", "material", "seed", "sweeps",
+               "initial_emd_mm", "final_emd_mm", "final_iou", "overrides",
+               "run", "state", "backend", "sweeps_done", "initial_iou", "wall_s", "status", "error"]
 
 
 def runs_csv(records: list[RunRecord]) -> str:
+    """One row per run; ``overrides`` re-runs it: ``python -m sandsim <overrides>``."""
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(RUN_COLUMNS)
     for r in records:
-        vals = {"run": r.name, "state": r.state, **{k: r.summary.get(k, "") for k in RUN_COLUMNS[2:]}}
+        vals = {k: r.summary.get(k, "") for k in RUN_COLUMNS}
+        ts = r.task_seed
+        vals.update(run=r.name, state=r.state, experiment=r.experiment, task_seed="" if ts is None else ts,
+                    overrides=" ".join(shlex.quote(o) for o in r.overrides))
+        if isinstance(vals.get("error"), str):
+            vals["error"] = vals["error"].splitlines()[0][:300] if vals["error"] else ""
         w.writerow([_num(v) if isinstance(v, float) else v for v in (vals.get(k, "") for k in RUN_COLUMNS)])
     return buf.getvalue()
 
@@ -404,16 +568,92 @@ def figure_png(runs: list[RunRecord], title: str) -> bytes:
 
 
 def figure_groups(records: list[RunRecord]) -> dict[str, tuple[str, list[RunRecord]]]:
-    """``fig_<table>_<init>`` -> (title, finished runs): one figure per table and initial distribution."""
+    """``fig_<table>_<init>`` -> (title, finished runs): one figure per table and initial distribution
+    (``fig_<table>_<init>_<material>`` per material when the runs are on several materials)."""
     out: dict[str, tuple[str, list[RunRecord]]] = {}
+    per_material = len(_materials(records)) > 1
     for r in records:
         if r.state != "finished" or r.path is None or not (r.path / "metrics.csv").is_file():
             continue
         key, title = table_of(r.key("task"))
         init = r.key("init")
-        name = f"fig_{key}_{init}"
-        out.setdefault(name, (f"{title.split(',')[0]} from {INIT_LABELS.get(init, init)}", []))[1].append(r)
+        name, what = f"fig_{key}_{init}", f"{title.split(',')[0]} from {INIT_LABELS.get(init, init)}"
+        if per_material:
+            task = str(r.key("task"))
+            key = task if key in ("separation", "letters") else key
+            name, what = f"fig_{key}_{init}_{r.key('material')}", f"{task} from {INIT_LABELS.get(init, init)}, {r.key('material')}"
+        out.setdefault(name, (what, []))[1].append(r)
     return dict(sorted(out.items()))
+
+
+def _median_run(runs: list[RunRecord]) -> RunRecord:
+    """The run whose final EMD is the median (the lower middle one for an even count)."""
+    ordered = sorted(runs, key=lambda r: (r.key("final_emd_mm"), r.key("seed")))
+    return ordered[(len(ordered) - 1) // 2]
+
+
+def letter_grid_groups(records: list[RunRecord]) -> dict[str, list[RunRecord]]:
+    """``fig_letters_grid`` (``_<material>`` per material) -> the finished letter runs with height maps."""
+    per_material = len(_materials(records)) > 1
+    out: dict[str, list[RunRecord]] = {}
+    for r in records:
+        if (r.state == "finished" and str(r.key("task")).startswith("letter_") and r.path is not None
+                and (r.path / "heightmaps.npz").is_file()):
+            name = f"fig_letters_grid_{r.key('material')}" if per_material else "fig_letters_grid"
+            out.setdefault(name, []).append(r)
+    return dict(sorted(out.items()))
+
+
+def letter_grid_png(runs: list[RunRecord], title: str) -> bytes:
+    """Rows: letter (and init); columns: the target, then each planner's final height map (the run with
+    the median final EMD over seeds). One colour scale per row, 0 to 1.5 x the target's height (mm);
+    higher material is drawn saturated."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = _row_order({_row_of(r, "letters") for r in runs})
+    planners = _planner_order({r.key("planner") for r in runs})
+    fig, axes = plt.subplots(len(rows), 1 + len(planners), figsize=(1.9 * (1 + len(planners)), 2.25 * len(rows) + 0.6),
+                             squeeze=False)
+    for i, row in enumerate(rows):
+        in_row = [r for r in runs if _row_of(r, "letters") == row]
+        maps = {}
+        for p in planners:
+            mine = [r for r in in_row if r.key("planner") == p]
+            if mine:
+                best = _median_run(mine)
+                with np.load(best.path / "heightmaps.npz") as z:
+                    maps[p] = (np.asarray(z["final"]) * 1e3, np.asarray(z["target"]) * 1e3, best)
+        target = next(iter(maps.values()))[1] if maps else None
+        vmax = 1.5 * float(target.max()) if maps and target.max() > 0 else 1.0
+        panels = [("target", target, None)] + [(p, maps[p][0] if p in maps else None, maps.get(p)) for p in planners]
+        for j, (name, img, info) in enumerate(panels):
+            ax = axes[i][j]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if img is None:
+                ax.set_axis_off()
+                continue
+            im = ax.imshow(img.T, origin="lower", cmap="viridis", vmin=0.0, vmax=vmax)
+            if info is None:
+                ax.set_ylabel(row, fontsize=9)
+                label = f"target, {target.max():.0f} mm" if i == 0 else f"{target.max():.0f} mm"
+            else:
+                r = info[2]
+                label = f"EMD {r.key('final_emd_mm'):.1f} mm, s{r.key('seed')}"
+                if i == 0:
+                    label = f"{PLANNER_LABELS.get(name, name.upper())}\n" + label
+            ax.set_title(label, fontsize=8)
+        del im
+    fig.suptitle(f"{title}: final height maps against the target\n(each cell: its median-EMD seed; "
+                 "colour 0 to 1.5 x the target height)", fontsize=9)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    return buf.getvalue()
 
 
 # -- the report --------------------------------------------------------------------------------------
@@ -433,6 +673,9 @@ def report_markdown(root: Path, records: list[RunRecord], tables: list[Table], f
              "(n=k): the cell has fewer runs than the fullest cell of its table.", ""]
     for t in tables:
         lines += [table_markdown(t), ""]
+        vs_paper = paper_markdown(t) if len(_materials(records)) <= 1 else ""
+        if vs_paper:
+            lines += [vs_paper, ""]
     if not tables:
         lines += ["No finished runs: nothing to tabulate.", ""]
     problems = [r for r in records if r.state != "finished"]
@@ -444,9 +687,14 @@ def report_markdown(root: Path, records: list[RunRecord], tables: list[Table], f
                 "in the grid of multirun.yaml, no run folder" if r.state == "not started" else "")
             lines.append(f"| {r.name} | {r.state} | {detail.replace('|', '/')} |")
         lines.append("")
-    if figures:
+    grids = [f for f in figures if f.startswith("fig_letters_grid")]
+    curves = [f for f in figures if f not in grids]
+    if grids:
+        lines += ["## Letters: final height maps against the target", ""]
+        lines += [f"![{f}]({f}.png)" for f in grids] + [""]
+    if curves:
         lines += ["## Figures (EMD and IoU against sweep, 5/50/95 % quantiles)", ""]
-        lines += [f"![{f}]({f}.png)" for f in figures] + [""]
+        lines += [f"![{f}]({f}.png)" for f in curves] + [""]
     return "\n".join(lines)
 
 
@@ -465,11 +713,19 @@ def write_report(root, out_dir=None) -> dict:
     for name, (title, runs) in groups.items():
         atomic_write_bytes(out / f"{name}.png", figure_png(runs, title))
         files.append(out / f"{name}.png")
+    grids = letter_grid_groups(records)
+    for name, runs in grids.items():
+        material = name[len("fig_letters_grid_"):] if name != "fig_letters_grid" else ""
+        atomic_write_bytes(out / f"{name}.png", letter_grid_png(runs, f"Letters{', ' + material if material else ''}"))
+        files.append(out / f"{name}.png")
     for t in tables:
         atomic_write_text(out / f"table_{t.key}.csv", table_csv(t))
         files.append(out / f"table_{t.key}.csv")
+        if paper_comparison(t) and len(_materials(records)) <= 1:
+            atomic_write_text(out / f"paper_{t.key}.csv", paper_csv(t))
+            files.append(out / f"paper_{t.key}.csv")
     atomic_write_text(out / "runs.csv", runs_csv(records))
-    md = report_markdown(root, records, tables, list(groups))
+    md = report_markdown(root, records, tables, list(grids) + list(groups))
     atomic_write_text(out / "report.md", md)
     files += [out / "runs.csv", out / "report.md"]
     return {"markdown": md, "files": files, "records": records, "tables": tables}

@@ -141,3 +141,85 @@ def test_report_bad_folders(tmp_path, capsys):
     (job / ".hydra").mkdir(parents=True)
     with pytest.raises(ReportError, match="(?s)no finished runs.*unfinished"):
         write_report(tmp_path / "interrupted")
+
+
+# -- against the paper, by material, the letters' picture grid ------------------------------------------
+
+def test_paper_comparison_columns(grid, tmp_path):
+    from sandsim.report import PAPER_RATIOS
+
+    d = _copy(grid, tmp_path)
+    res = write_report(d)
+    rows = {r["planner"]: r for r in csv.DictReader(open(d / "report" / "paper_gather.csv"))}
+    summaries = _summaries(d)
+    initial = np.median(sorted({s["initial_emd_mm"] for s in summaries}))
+    for planner in ("ours", "max_ot"):
+        final = np.median([s["final_emd_mm"] for s in summaries if s["planner"] == planner])
+        assert float(rows[planner]["ratio_of_medians"]) == pytest.approx(final / initial, rel=1e-6)
+        assert float(rows[planner]["paper_ratio"]) == PAPER_RATIOS[("gather", "blob1")][planner]
+        assert rows[planner]["row"] == "blob1" and rows[planner]["n"] == "2"
+    md = res["markdown"]
+    assert "against the paper" in md and "do not bracket its medians" in md
+    assert f"{float(rows['ours']['ratio_of_medians']):.2f} / 0.41" in md
+
+
+@pytest.fixture(scope="module")
+def material_grid(tmp_path_factory):
+    """The materials preset cut down: 2 targets x 2 materials x 2 planners x 2 seeds, 2 sweeps, push model."""
+    sweep = tmp_path_factory.mktemp("multirun") / "materials"
+    r = _cli("-m", "+experiment=materials", "+nominal=gather,letter_E", "material=sand,grit",
+             "planner=ours,max_ot", "seed=0,1", "backend=push_model", "sweeps=2", "progress=false",
+             "rerun.enabled=false", f"hydra.sweep.dir={sweep}")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "16 finished, 0 failed, 0 unfinished" in r.stdout
+    return sweep
+
+
+def test_report_groups_by_material_and_draws_the_letter_grid(material_grid, tmp_path):
+    d = _copy(material_grid, tmp_path)
+    res = write_report(d)
+    out = d / "report"
+    assert {t.key for t in res["tables"]} == {"material_sand", "material_grit"}
+    md = res["markdown"]
+    assert "### Material grit" in md and "### Material sand" in md
+    assert "| **gather (1-blob)** |" in md and "| **letter E (1-blob)** |" in md
+    rows = {(r["row"], r["column"]): r for r in csv.DictReader(open(out / "table_material_grit.csv"))}
+    grit = [s for s in _summaries(d) if s["material"] == "grit" and s["task"] == "letter_E" and s["planner"] == "ours"]
+    assert float(rows[("letter E (1-blob)", "ours")]["median_emd_mm"]) == pytest.approx(
+        np.median([s["final_emd_mm"] for s in grit]), abs=1e-6)
+    for name in ("fig_letters_grid_sand.png", "fig_letters_grid_grit.png", "fig_gather_blob1_grit.png",
+                 "fig_letter_E_blob1_sand.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    from PIL import Image as PILImage
+    w, h = PILImage.open(out / "fig_letters_grid_sand.png").size
+    assert w > 300 and h > 150             # one row (E) x target + 2 planners
+    assert "fig_letters_grid_grit.png" in md
+
+
+def test_runs_csv_rows_rerun_their_episode(material_grid):
+    out = material_grid / "report"
+    if not (out / "runs.csv").is_file():
+        write_report(material_grid)
+    runs = list(csv.DictReader(open(out / "runs.csv")))
+    assert list(runs[0])[:12] == ["experiment", "task", "task_seed", "init", "planner", "material", "seed",
+                                 "sweeps", "initial_emd_mm", "final_emd_mm", "final_iou", "overrides"]
+    assert len(runs) == 16 and {r["experiment"] for r in runs} == {"materials"}
+    assert all("hydra" not in r["overrides"] for r in runs)
+    row = next(r for r in runs if r["task"] == "letter_E" and r["material"] == "grit" and r["seed"] == "1")
+    import shlex
+    rerun = _cli(*shlex.split(row["overrides"]), "hydra.run.dir=" + str(material_grid.parent / "rerun"))
+    assert rerun.returncode == 0, rerun.stderr
+    s = json.loads((material_grid.parent / "rerun" / "summary.json").read_text())
+    assert s["final_emd_mm"] == pytest.approx(float(row["final_emd_mm"]), abs=1e-6)
+    assert s["material"] == "grit" and s["task"] == "letter_E"
+
+
+def test_report_refuses_a_material_mixed_with_another_setting(material_grid, tmp_path):
+    d = _copy(material_grid, tmp_path)
+    one = sorted(d.glob("*grit*/summary.json"))[0]
+    s = json.loads(one.read_text())
+    s["config"]["material"]["mu_static"] = 0.9     # two different 'grit' materials in one folder
+    one.write_text(json.dumps(s))
+    with pytest.raises(ReportError, match="(?s)material 'grit'.*mu_static"):
+        write_report(d)
+    assert not (d / "report").exists()

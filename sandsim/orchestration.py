@@ -136,7 +136,18 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
     if multirun and "sandsim.sim.runtime" in sys.modules:  # a reused worker: a fresh Taichi for this job
         sys.modules["sandsim.sim.runtime"].reset_taichi()
     try:
-        summary = run(job_cfg, out)
+        try:
+            summary = run(job_cfg, out)
+        except RuntimeError as exc:
+            if not (multirun and is_taichi_launch_glitch(exc)):
+                raise
+            # Taichi 1.7 in a reused worker, rarely: the first kernel launch of a fresh runtime fails
+            # with "argument not found" (README, "Known limits"); nothing was simulated yet, so the job
+            # starts over once on another fresh runtime
+            print(f"sandsim: Taichi failed to launch its first kernel ({exc}); retrying the job once on a "
+                  f"fresh Taichi runtime  -> {out}", file=sys.stderr, flush=True)
+            sys.modules["sandsim.sim.runtime"].reset_taichi()
+            summary = run(job_cfg, out)
     except WorldError as exc:  # the episode wrote failed.json and its metrics so far
         print(f"sandsim: the episode stopped: {exc} (metrics so far are in {out})", file=sys.stderr)
         if not multirun:
@@ -151,6 +162,16 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
         return FAILED, None
     print(one_line(summary) + f"  -> {out}", flush=True)
     return FINISHED, summary
+
+
+def is_taichi_launch_glitch(exc: BaseException) -> bool:
+    """Taichi's ``RuntimeError: argument not found`` from a kernel launch (raised in
+    ``taichi/lang/kernel_impl.py`` while setting an ndarray argument)."""
+    if not isinstance(exc, RuntimeError) or str(exc).strip() != "argument not found":
+        return False
+    tb = traceback.extract_tb(exc.__traceback__)
+    return "sandsim.sim.runtime" in sys.modules and any("taichi" in f.filename and "kernel_impl" in f.filename
+                                                        for f in tb)
 
 
 def _write_failure(out: Path, cfg: DictConfig, status: str, exc: BaseException) -> None:

@@ -313,3 +313,37 @@ print("RESULT " + json.dumps(out))
     assert a[0] == b[0] == FINISHED and a[3] == b[3] == "cpu"
     assert a[1] == b[1]          # the same job, the same result
     assert a[2] != b[2]          # a new Taichi program for the second job
+
+
+def _taichi_glitch():
+    """A RuntimeError raised from a frame that looks like Taichi's kernel launcher."""
+    ns: dict = {}
+    exec(compile("def launch():\n    raise RuntimeError('argument not found')\n",
+                 "/venv/site-packages/taichi/lang/kernel_impl.py", "exec"), ns)
+    return ns["launch"]
+
+
+@pytest.mark.parametrize("failures, expected", [(1, "finished"), (2, "failed")])
+def test_taichi_first_launch_glitch_is_retried_once(monkeypatch, tmp_path, failures, expected):
+    import sandsim.sim.runtime  # noqa: F401  (the simulator is in use in this process)
+    from sandsim import episode, orchestration
+
+    launch, real_run, calls = _taichi_glitch(), episode.run, []
+
+    def flaky(cfg, out):
+        calls.append(1)
+        if len(calls) <= failures:
+            launch()
+        return real_run(cfg, out)
+
+    monkeypatch.setattr(episode, "run", flaky)
+    cfg = _compose(["+task=gather", "sweeps=1", "rerun.enabled=false", *BASE])
+    status, summary = orchestration.run_job(cfg, tmp_path / "job", multirun=True)
+    assert status == expected and len(calls) == 2            # never a third try
+    assert (tmp_path / "job" / ("summary.json" if expected == "finished" else "failed.json")).is_file()
+    # any other RuntimeError, or a single run, is not retried
+    calls.clear()
+    monkeypatch.setattr(episode, "run", lambda cfg, out: (calls.append(1), launch())[1])
+    with pytest.raises(RuntimeError):
+        orchestration.run_job(cfg, tmp_path / "single", multirun=False)
+    assert len(calls) == 1

@@ -12,6 +12,11 @@ OUT="${1:-outputs/reproduction}"
 PY="${PYTHON:-python}"
 export SANDSIM_TAICHI_THREADS=1
 mkdir -p "$OUT"
+commit="$(git rev-parse --short HEAD 2>/dev/null || echo unknown)"
+if [ -f "$OUT/commit" ] && [ "$(cat "$OUT/commit")" != "$commit" ]; then
+  echo "run_study: warning: $OUT was started at commit $(cat "$OUT/commit"), this checkout is $commit" >&2
+fi
+[ -f "$OUT/commit" ] || echo "$commit" > "$OUT/commit"
 for preset in ${PRESETS:-table1 letters table2 materials}; do
   echo "== $preset start $(date -u +%FT%TZ)" | tee -a "$OUT/study.log"
   "$PY" -m sandsim -m "+experiment=$preset" backend=sim hydra/launcher=joblib hydra.launcher.n_jobs=2 \

@@ -186,7 +186,8 @@ def expected_jobs(root: Path) -> list[tuple[str, ...]] | None:
     sweeper = OmegaConf.select(conf, "hydra.sweeper")
     if sweeper is None or "BasicSweeper" not in str(sweeper.get("_target_", "")):
         return None
-    params = OmegaConf.to_container(sweeper.get("params") or {}, resolve=False)
+    params = sweeper.get("params")   # None for a grid given only on the command line
+    params = OmegaConf.to_container(params, resolve=False) if params is not None else {}
     args = [f"{k}={v}" for k, v in params.items()] + list(OmegaConf.select(conf, "hydra.overrides.task") or [])
     overrides = OverridesParser.create().parse_overrides(args)
     batches = BasicSweeper.split_arguments(overrides, None)

@@ -223,3 +223,18 @@ def test_report_refuses_a_material_mixed_with_another_setting(material_grid, tmp
     with pytest.raises(ReportError, match="(?s)material 'grit'.*mu_static"):
         write_report(d)
     assert not (d / "report").exists()
+
+
+def test_a_grid_given_on_the_command_line_lists_its_never_started_runs(tmp_path):
+    sweep = tmp_path / "cli_grid"
+    r = _cli("-m", "+task=gather", "init=blob1", "planner=ours,max_ot", "seed=0,1", "backend=push_model",
+             "sweeps=1", "progress=false", "rerun.enabled=false", f"hydra.sweep.dir={sweep}")
+    assert r.returncode == 0, r.stdout + r.stderr
+    gone = sorted(p for p in sweep.iterdir() if p.is_dir() and p.name.startswith("1_"))
+    assert len(gone) == 1
+    shutil.rmtree(gone[0])
+    res = write_report(sweep)
+    states = sorted(r.state for r in res["records"])
+    assert states == ["finished", "finished", "finished", "not started"]
+    missing = next(r for r in res["records"] if r.state == "not started")
+    assert "planner=ours" in missing.name and "seed=1" in missing.name     # job 1: ours, seed 1

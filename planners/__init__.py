@@ -11,13 +11,15 @@ from planners.baselines import DiffMapPlanner, MaxOTPlanner
 from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, Grid, HeightMap, Sweep
 from planners.metrics import DEFAULT_IOU_THRESHOLD_M, emd_mm, iou
 from planners.ot import SOLVERS, TransportPlan, emd_m, transport_plan
+from planners.lookahead import LookaheadPlanner
 from planners.ours import OursPlanner, score_sweeps
 from planners.push_model import predicted_ends_m, push
+from planners.sweep_model import SweepModel, SweepModelParams
 
 __all__ = [
     "Grid", "HeightMap", "Sweep", "EmptyHeightMapError", "DEFAULT_SPATULA_WIDTH_M",
     "TransportPlan", "transport_plan", "emd_m", "SOLVERS",
     "emd_mm", "iou", "DEFAULT_IOU_THRESHOLD_M",
     "Planner", "PlannerError", "TargetReached", "NoReachableSweep", "OursPlanner", "MaxOTPlanner", "DiffMapPlanner",
-    "score_sweeps", "push", "predicted_ends_m",
+    "score_sweeps", "push", "predicted_ends_m", "LookaheadPlanner", "SweepModel", "SweepModelParams",
 ]

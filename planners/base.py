@@ -83,6 +83,10 @@ class Planner:
     def _plan(self, current: HeightMap, target: HeightMap, rng: np.random.Generator) -> Sweep:
         raise NotImplementedError
 
+    def observe(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> None:
+        """Called by the episode after every executed ``sweep`` with the observed maps before and
+        after it. A no-op here; planners that learn from what they see (LOOKAHEAD) override it."""
+
     def workspace_for(self, current: HeightMap) -> tuple[float, float, float, float]:
         return self.workspace_m if self.workspace_m is not None else current.grid.extent_m
 

@@ -1,6 +1,7 @@
 """The sense-plan-act episode: ``run(cfg, out_dir)`` composes nothing and knows no Hydra internals.
 
-Data flows one way: observe the height map, plan a sweep, execute it, log. Outputs in ``out_dir``:
+Data flows one way: observe the height map, plan a sweep, execute it, show the planner the maps
+before and after it (``Planner.observe``, for planners that adapt), log. Outputs in ``out_dir``:
 
 * ``metrics.csv``: ``step,emd_mm,iou,plan_ms``; row 0 is the initial state, then one row per sweep,
   appended (and fsynced) as the run goes;
@@ -229,7 +230,10 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
                 plan_ms = 1000.0 * (time.perf_counter() - t0)
                 info = ep.world.execute(sweep) or {}
                 lost += float(info.get("lost_volume_m3", 0.0))
-                current = ep.world.observe()
+                before, current = current, ep.world.observe()
+                t1 = time.perf_counter()
+                ep.planner.observe(before, sweep, current)   # planners that adapt to what they see
+                plan_ms += 1000.0 * (time.perf_counter() - t1)
                 e, i = _metrics(current, target, ep.iou_threshold_m)
                 row = {"step": step, "emd_mm": e, "iou": i, "plan_ms": plan_ms}
                 metrics.append(row)

@@ -1,0 +1,165 @@
+"""LOOKAHEAD: choose the sweep whose *predicted* outcome is closest to the target.
+
+OURS (:mod:`planners.ours`) ranks candidate sweeps by the proxy score ``g(T, a)`` on the transport
+map and never checks what a sweep would do to the EMD. LOOKAHEAD keeps OURS's candidates and adds
+others, predicts the next height map of each with the adaptive :class:`~planners.sweep_model.SweepModel`
+(fitted online to the sweeps it has seen executed, through :meth:`LookaheadPlanner.observe`), and
+returns the candidate with the lowest predicted ``W1(h~_pred, h~_T)`` (:func:`planners.metrics.emd_mm`).
+
+Candidates, per call:
+
+1. OURS's: ``n_samples`` edges sampled from ``T*`` (``ot_mode``), ends every ``delta_refine_m``,
+   starts backed off by ``back_offsets_m``; the ``n_candidates`` with the highest ``g(T, a)``;
+2. ``n_excess_candidates`` DIFF-MAP-style pairs: a start drawn from the excess map
+   ``max(h~_S - h~_T, 0)``, an end from the lack map ``max(h~_T - h~_S, 0)``, each also with its start
+   backed off along the pair's direction by ``back_offsets_m`` (cut at the workspace).
+
+With ``horizon=2`` the ``beam`` best first sweeps are each followed by the best second sweep from
+the candidates of their predicted map, and the first sweep of the best pair is returned (a two-step
+receding horizon; about ``beam + 1`` times the cost of ``horizon=1``).
+
+It learns only from the height maps it observes, never from material parameters.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner
+from planners.heightmap import HeightMap, Sweep
+from planners.metrics import emd_mm
+from planners.ot import transport_plan
+from planners.ours import OursPlanner, score_sweeps
+from planners.sweep_model import SweepModel, SweepModelParams
+
+__all__ = ["LookaheadPlanner"]
+
+
+class LookaheadPlanner(Planner):
+    """Model-predictive next-best sweep (see the module docstring).
+
+    Args:
+        n_candidates: OURS candidates kept (highest proxy score first).
+        n_excess_candidates: excess-to-lack candidate pairs drawn per call.
+        horizon: 1 (greedy on the predicted EMD) or 2 (two-step receding horizon).
+        beam: first sweeps expanded when ``horizon=2``.
+        adaptive: fit the sweep model online (``False``: the prior throughout).
+        memory: observed sweeps the fit uses.
+        prior: the sweep model's parameters before any observation (a dict of
+            :class:`~planners.sweep_model.SweepModelParams` fields; ``None``: its default prior).
+        alpha_plus, alpha_minus, n_samples, delta_refine_m, delta_min_m, ot_mode, back_offsets_m,
+        solver: OURS's candidate generation (:class:`~planners.ours.OursPlanner`).
+    """
+
+    name = "lookahead"
+
+    def __init__(self, n_candidates: int = 40, n_excess_candidates: int = 10, horizon: int = 1, beam: int = 4,
+                 adaptive: bool = True, memory: int = 20, prior: dict | None = None,
+                 alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
+                 delta_refine_m: float = 0.02, delta_min_m: float | None = 0.03, ot_mode: str = "excess",
+                 back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32), solver: str = "pot", **kw):
+        super().__init__(**kw)
+        for key, value, low in (("n_candidates", n_candidates, 1), ("n_excess_candidates", n_excess_candidates, 0),
+                                ("beam", beam, 1), ("memory", memory, 1)):
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
+                raise ValueError(f"planner.{key} must be an integer >= {low}, got {value!r}")
+        if horizon not in (1, 2):
+            raise ValueError(f"planner.horizon must be 1 or 2 sweeps, got {horizon!r}")
+        if not isinstance(adaptive, bool):
+            raise ValueError(f"planner.adaptive must be true or false, got {adaptive!r}")
+        try:
+            prior_params = SweepModelParams(**prior) if prior else None
+        except TypeError:
+            raise ValueError(f"planner.prior: unknown keys in {dict(prior)!r}; valid: residue, spill_per_m, "
+                             "repose_deg, ahead_m") from None
+        self.n_candidates, self.n_excess_candidates = int(n_candidates), int(n_excess_candidates)
+        self.horizon, self.beam = int(horizon), int(beam)
+        self.ours = OursPlanner(alpha_plus=alpha_plus, alpha_minus=alpha_minus, n_samples=n_samples,
+                                delta_refine_m=delta_refine_m, delta_min_m=delta_min_m, solver=solver,
+                                ot_mode=ot_mode, back_offsets_m=back_offsets_m, width_m=self.width_m,
+                                workspace_m=self.workspace_m)
+        self.model = SweepModel(prior=prior_params, adaptive=adaptive, memory=memory)
+
+    # -- the planner interface ----------------------------------------------------------------------
+
+    def observe(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> None:
+        """Fit the sweep model to one executed sweep (the observed maps before and after it)."""
+        self.model.observe(before, sweep, after)
+
+    def _plan(self, current: HeightMap, target: HeightMap, rng: np.random.Generator) -> Sweep:
+        starts, ends, proxy = self._candidates(current, target, rng)
+        preds = [self.model.predict(current, Sweep(a, b, self.width_m)) for a, b in zip(starts, ends)]
+        value = np.array([emd_mm(p, target) for p in preds])
+        first_value = value.copy()
+        if self.horizon == 2:
+            for k in np.argsort(value, kind="stable")[: self.beam]:
+                if preds[k].is_empty:
+                    continue
+                s2, e2, _ = self._candidates(preds[k], target, rng)
+                second = [emd_mm(self.model.predict(preds[k], Sweep(a, b, self.width_m)), target)
+                          for a, b in zip(s2, e2)]
+                value[k] = min(value[k], min(second))
+            keep = np.argsort(first_value, kind="stable")[: self.beam]
+            mask = np.full(value.shape, np.inf)
+            mask[keep] = value[keep]
+            value = mask
+        best = int(np.argmin(value))           # ties: the earlier candidate (higher proxy score)
+        self.last_info = {"candidate_starts_m": starts, "candidate_ends_m": ends, "scores": proxy,
+                          "predicted_emd_mm": first_value, "best": best, "model": self.model.describe()}
+        return Sweep(starts[best], ends[best], self.width_m,
+                     meta={"predicted_emd_mm": float(first_value[best]), "n_candidates": int(len(starts)),
+                           "model": self.model.describe()})
+
+    # -- candidates ---------------------------------------------------------------------------------
+
+    def _candidates(self, current: HeightMap, target: HeightMap, rng: np.random.Generator):
+        """``(starts (C, 2), ends (C, 2), proxy scores (C,))``: OURS's best, then excess-to-lack pairs."""
+        ours = self.ours
+        plan = transport_plan(current, target, solver=ours.solver, mode=ours.ot_mode)
+        delta_min = current.resolution_m if ours.delta_min_m is None else ours.delta_min_m
+        workspace = self.workspace_for(current)
+        try:
+            s, e = ours.candidates(plan, delta_min, rng, workspace)
+        except NoReachableSweep:
+            s, e = np.zeros((0, 2)), np.zeros((0, 2))
+        s2, e2 = self._excess_pairs(current, target, rng, workspace, delta_min)
+        starts = self.clip_points(np.concatenate([s, s2]), current)
+        ends = self.clip_points(np.concatenate([e, e2]), current)
+        from_ours = np.arange(len(starts)) < len(s)
+        keep = np.linalg.norm(ends - starts, axis=1) > max(delta_min - LENGTH_TOL_M, LENGTH_TOL_M)
+        starts, ends, from_ours = starts[keep], ends[keep], from_ours[keep]
+        if len(starts) == 0:
+            raise NoReachableSweep(f"{self.name}: no candidate sweep lies in the workspace {workspace}")
+        _, first = np.unique(np.round(np.hstack([starts, ends]), 9), axis=0, return_index=True)
+        order = np.sort(first)                                   # distinct sweeps, first occurrence kept
+        starts, ends, from_ours = starts[order], ends[order], from_ours[order]
+        proxy = score_sweeps(starts, ends, self.width_m, plan.src_xy_m, plan.tgt_xy_m, plan.mass,
+                             ours.alpha_plus, ours.alpha_minus)
+        idx = np.flatnonzero(from_ours)
+        top = idx[np.argsort(-proxy[idx], kind="stable")[: self.n_candidates]]
+        chosen = np.concatenate([top, np.flatnonzero(~from_ours)])
+        return starts[chosen], ends[chosen], proxy[chosen]
+
+    def _excess_pairs(self, current: HeightMap, target: HeightMap, rng: np.random.Generator, workspace,
+                      delta_min: float):
+        if self.n_excess_candidates == 0:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        diff = current.normalised() - target.normalised()
+        excess, lack = np.maximum(diff, 0).ravel(), np.maximum(-diff, 0).ravel()
+        if excess.sum() <= 0 or lack.sum() <= 0:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        xy = current.grid.centres_m().reshape(-1, 2)
+        a = xy[rng.choice(xy.shape[0], size=self.n_excess_candidates, p=excess / excess.sum())]
+        b = xy[rng.choice(xy.shape[0], size=self.n_excess_candidates, p=lack / lack.sum())]
+        starts, ends = [], []
+        for x0, x1 in zip(a, b):
+            length = float(np.linalg.norm(x1 - x0))
+            if length < delta_min:
+                continue
+            u = (x1 - x0) / length
+            for back in self.ours._backs(x0, u, workspace):
+                starts.append(x0 - back * u)
+                ends.append(x1)
+        if not starts:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        return np.array(starts), np.array(ends)

@@ -1,0 +1,180 @@
+"""An adaptive forward model of one sweep on a height map: carry, residue, side spill, avalanching.
+
+The paper's push model (:mod:`planners.push_model`, Sec. III-E) moves every cell in the swept patch
+``P`` to the sweep's end line. Real material leaves loose grains behind, leaks around the ends of a
+blade as the load ahead of it grows, and a deposit steeper than the material's angle of repose
+avalanches. :class:`SweepModel` predicts, for a sweep from ``X_start`` along ``n_fw`` over length
+``L``, each patch cell ``i`` (mass ``m_i``, along-sweep coordinate ``s_i``, lateral ``l_i``):
+
+* ``residue * m_i`` stays in cell ``i``;
+* of the collected ``(1 - residue) m_i``, the fraction ``exp(-spill_per_m * (L - s_i))`` reaches the
+  end: it lands at ``X_i + (L - s_i) n_fw + ahead_m n_fw`` (the push model's prediction, moved
+  ``ahead_m`` in front of the blade's face);
+* the rest leaks sideways, half to each side, just outside the blade (lateral offset
+  ``+-(w/2 + res/2)``) halfway between ``s_i`` and ``L``;
+* then every slope steeper than ``repose_deg`` between 4-neighbour cells relaxes (explicit
+  avalanche iterations, ``flux = max(0, h_i - h_j - tan(repose) dx) / 5``, mass conserving; walls
+  are closed) until no step exceeds the angle by more than 0.1 mm.
+
+With ``residue = spill_per_m = ahead_m = 0`` and ``repose_deg = 90`` it is the push model.
+
+It adapts online: :meth:`SweepModel.observe` adds, for each parameter set of a fixed grid, the misfit
+``sum |h~_pred - h~_after|`` (L1 between the normalised predicted and observed maps, dimensionless,
+in ``[0, 2]``) of the observed sweep, and :attr:`SweepModel.params` is the grid point with the lowest
+misfit summed over the last ``memory`` observations (ties: the first in grid order), so the fit is
+deterministic and costs one prediction per grid point per observation. Before any observation it
+uses ``prior``. Only height maps are used: nothing about the material is known to it.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import asdict, dataclass
+from itertools import product
+
+import numpy as np
+
+from planners.heightmap import HeightMap, Sweep
+
+__all__ = ["SweepModelParams", "SweepModel", "relax", "DEFAULT_GRID", "DEFAULT_PRIOR"]
+
+
+@dataclass(frozen=True)
+class SweepModelParams:
+    """Parameters of :class:`SweepModel` (see the module docstring)."""
+
+    residue: float = 0.0        # fraction of each swept cell's material left in place, [0, 1)
+    spill_per_m: float = 0.0    # side-spill rate of the carried load, 1/m
+    repose_deg: float = 90.0    # deposits steeper than this avalanche (90: never), degrees
+    ahead_m: float = 0.0        # the deposit lands this far in front of the blade's end, metres
+
+    def __post_init__(self):
+        if not 0.0 <= self.residue < 1.0:
+            raise ValueError(f"sweep model residue must be in [0, 1), got {self.residue!r}")
+        if not (np.isfinite(self.spill_per_m) and self.spill_per_m >= 0):
+            raise ValueError(f"sweep model spill_per_m must be a non-negative rate in 1/m, got {self.spill_per_m!r}")
+        if not 0.0 < self.repose_deg <= 90.0:
+            raise ValueError(f"sweep model repose_deg must be in (0, 90] degrees, got {self.repose_deg!r}")
+        if not (np.isfinite(self.ahead_m) and self.ahead_m >= 0):
+            raise ValueError(f"sweep model ahead_m must be non-negative metres, got {self.ahead_m!r}")
+
+
+#: the fitted parameter grid: residue x spill_per_m x repose_deg x ahead_m
+DEFAULT_GRID = {
+    "residue": (0.0, 0.02, 0.05, 0.1, 0.2),
+    "spill_per_m": (0.0, 1.0, 2.5, 5.0, 10.0),
+    "repose_deg": (20.0, 27.0, 33.0, 40.0, 50.0, 90.0),
+    "ahead_m": (0.0, 0.02),
+}
+#: before any observation: loose grains, some spill, a sand-like slope
+DEFAULT_PRIOR = SweepModelParams(residue=0.02, spill_per_m=1.0, repose_deg=33.0, ahead_m=0.0)
+
+
+def relax(heights_m: np.ndarray, cell_m: float, repose_deg: float, tol_m: float = 1e-4,
+          max_iter: int = 400) -> np.ndarray:
+    """Avalanche ``heights_m`` (2-D, metres) until no 4-neighbour step exceeds ``tan(repose) * cell_m``
+    by more than ``tol_m`` (or ``max_iter`` iterations); mass is conserved, nothing leaves the grid."""
+    h = np.array(heights_m, dtype=float, copy=True)
+    if repose_deg >= 90.0:
+        return h
+    limit = np.tan(np.radians(repose_deg)) * cell_m
+    for _ in range(max_iter):
+        dx = h[1:, :] - h[:-1, :]          # step from cell (i) to (i+1) along axis 0
+        dy = h[:, 1:] - h[:, :-1]
+        fx = np.sign(dx) * np.maximum(np.abs(dx) - limit, 0.0) / 5.0   # flux from the higher cell
+        fy = np.sign(dy) * np.maximum(np.abs(dy) - limit, 0.0) / 5.0
+        if max(np.abs(fx).max(initial=0.0), np.abs(fy).max(initial=0.0)) * 5.0 <= tol_m:
+            break
+        h[1:, :] -= fx
+        h[:-1, :] += fx
+        h[:, 1:] -= fy
+        h[:, :-1] += fy
+    return h
+
+
+class SweepModel:
+    """Predicts the height map after a sweep and fits its parameters to observed sweeps.
+
+    Args:
+        prior: the parameters before any observation (:data:`DEFAULT_PRIOR`).
+        adaptive: fit the parameters to what :meth:`observe` sees (``False``: always ``prior``).
+        memory: how many of the latest observations the fit uses.
+        grid: the candidate values of each parameter (:data:`DEFAULT_GRID`).
+    """
+
+    def __init__(self, prior: SweepModelParams | dict | None = None, adaptive: bool = True, memory: int = 20,
+                 grid: dict | None = None):
+        if isinstance(prior, dict):
+            prior = SweepModelParams(**prior)
+        self.prior = prior if prior is not None else DEFAULT_PRIOR
+        if int(memory) < 1:
+            raise ValueError(f"sweep model memory must be at least 1 observation, got {memory!r}")
+        self.adaptive = bool(adaptive)
+        self.memory = int(memory)
+        grid = dict(DEFAULT_GRID if grid is None else grid)
+        unknown = set(grid) - set(DEFAULT_GRID)
+        if unknown:
+            raise ValueError(f"sweep model grid: unknown parameters {sorted(unknown)}; valid: {sorted(DEFAULT_GRID)}")
+        for k, v in DEFAULT_GRID.items():
+            grid.setdefault(k, (getattr(self.prior, k),))
+        self.grid = {k: tuple(float(x) for x in grid[k]) for k in DEFAULT_GRID}
+        self.candidates = [SweepModelParams(*vals) for vals in product(*self.grid.values())]
+        self._losses: deque[np.ndarray] = deque(maxlen=self.memory)
+        self.params = self.prior
+
+    @property
+    def n_observed(self) -> int:
+        return len(self._losses)
+
+    def predict(self, heightmap: HeightMap, sweep: Sweep, params: SweepModelParams | None = None) -> HeightMap:
+        """The predicted map after ``sweep`` (volume conserved exactly)."""
+        p = self.params if params is None else params
+        if sweep.length_m <= 0:
+            return heightmap
+        grid = heightmap.grid
+        res = grid.resolution_m
+        xy = grid.centres_m()
+        h = heightmap.heights_m.ravel().copy()
+        s, lat = sweep.patch_coordinates(xy)
+        moving = sweep.in_patch(xy) & (h > 0)
+        if not moving.any():
+            return heightmap
+        n, t = sweep.direction, sweep.normal
+        m = h[moving]
+        dist = sweep.length_m - s[moving]
+        h[moving] = p.residue * m
+        carried = (1.0 - p.residue) * m
+        arrive = carried * np.exp(-p.spill_per_m * dist)
+        spilled = carried - arrive
+        ends = xy[moving] + (dist + p.ahead_m)[:, None] * n
+        dest, mass = [ends], [arrive]
+        if p.spill_per_m > 0:
+            mid = sweep.start_m + (0.5 * (s[moving] + sweep.length_m))[:, None] * n
+            side = sweep.width_m / 2 + res / 2
+            dest += [mid + side * t, mid - side * t]
+            mass += [0.5 * spilled, 0.5 * spilled]
+        i, j = grid.cell_index(np.concatenate(dest))          # clipped onto the grid: walls keep it
+        np.add.at(h, i * grid.shape[1] + j, np.concatenate(mass))
+        out = relax(h.reshape(grid.shape), res, p.repose_deg)
+        return HeightMap(np.maximum(out, 0.0), grid)
+
+    def misfits(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> np.ndarray:
+        """L1 misfit of the normalised prediction against ``after`` for every grid parameter set."""
+        obs = after.normalised()
+        return np.array([np.abs(self.predict(before, sweep, c).normalised() - obs).sum() for c in self.candidates])
+
+    def observe(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> SweepModelParams:
+        """Add one executed sweep and refit; returns the parameters now in use."""
+        if not self.adaptive or before.is_empty or after.is_empty or sweep.length_m <= 0:
+            return self.params
+        self._losses.append(self.misfits(before, sweep, after))
+        total = np.sum(self._losses, axis=0)
+        self.params = self.candidates[int(np.argmin(total))]
+        return self.params
+
+    def reset(self) -> None:
+        self._losses.clear()
+        self.params = self.prior
+
+    def describe(self) -> dict:
+        return {"n_observed": self.n_observed, **asdict(self.params)}

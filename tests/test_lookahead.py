@@ -1,0 +1,164 @@
+"""The adaptive sweep model (planners.sweep_model) and the LOOKAHEAD planner (planners.lookahead)."""
+
+import numpy as np
+import pytest
+
+from planners import Grid, HeightMap, LookaheadPlanner, OursPlanner, Sweep, emd_mm, push
+from planners.sweep_model import DEFAULT_GRID, SweepModel, SweepModelParams, relax
+
+GRID = Grid.for_workspace()
+
+
+def _blobs(rng, n=3):
+    x, y = np.meshgrid(*GRID.axes_m(), indexing="ij")
+    h = np.zeros(GRID.shape)
+    for _ in range(n):
+        cx, cy = rng.uniform(0.1, 0.4, 2)
+        h += np.maximum(0.0, 0.04 - 0.5 * np.hypot(x - cx, y - cy))
+    return HeightMap(h, GRID)
+
+
+def _sweep(rng):
+    a = rng.uniform(0.08, 0.42, 2)
+    b = rng.uniform(0.08, 0.42, 2)
+    while np.linalg.norm(b - a) < 0.1:
+        b = rng.uniform(0.08, 0.42, 2)
+    return Sweep(a, b)
+
+
+def _transitions(true: SweepModelParams, n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    model = SweepModel()
+    out = []
+    for _ in range(n):
+        before, sweep = _blobs(rng), _sweep(rng)
+        out.append((before, sweep, model.predict(before, sweep, true)))
+    return out
+
+
+def test_prediction_conserves_volume_and_the_zero_model_is_the_push_model():
+    rng = np.random.default_rng(3)
+    model = SweepModel()
+    for params in (SweepModelParams(), SweepModelParams(0.1, 5.0, 30.0, 0.02), SweepModelParams(0.05, 1.0, 20.0)):
+        for _ in range(5):
+            hm, sw = _blobs(rng), _sweep(rng)
+            pred = model.predict(hm, sw, params)
+            assert pred.volume_m3 == pytest.approx(hm.volume_m3, rel=1e-12)
+            assert pred.heights_m.min() >= 0
+    hm, sw = _blobs(rng), _sweep(rng)
+    np.testing.assert_allclose(model.predict(hm, sw, SweepModelParams()).heights_m, push(hm, sw).heights_m)
+
+
+def test_relaxation_bounds_every_slope():
+    h = np.zeros((11, 11))
+    h[5, 5] = 0.2
+    out = relax(h, 0.02, 30.0)
+    limit = np.tan(np.radians(30.0)) * 0.02
+    assert out.sum() == pytest.approx(h.sum())
+    assert np.abs(np.diff(out, axis=0)).max() <= limit + 2e-4
+    assert np.abs(np.diff(out, axis=1)).max() <= limit + 2e-4
+    np.testing.assert_array_equal(relax(h, 0.02, 90.0), h)
+
+
+@pytest.mark.parametrize("true", [SweepModelParams(0.05, 2.5, 33.0, 0.0), SweepModelParams(0.1, 10.0, 27.0, 0.02),
+                                  SweepModelParams(0.0, 0.0, 90.0, 0.0)])
+def test_fit_recovers_parameters_on_the_grid(true):
+    model = SweepModel()
+    for before, sweep, after in _transitions(true, 6):
+        model.observe(before, sweep, after)
+    assert model.params == true and model.n_observed == 6
+
+
+def test_fit_recovers_parameters_off_the_grid_within_one_grid_step():
+    """Stated tolerance: each fitted value is a grid neighbour of the true one."""
+    true = SweepModelParams(0.07, 3.5, 36.0, 0.0)
+    model = SweepModel()
+    for before, sweep, after in _transitions(true, 10, seed=1):
+        model.observe(before, sweep, after)
+    for key, value in (("residue", 0.07), ("spill_per_m", 3.5), ("repose_deg", 36.0)):
+        grid = np.array(DEFAULT_GRID[key])
+        lo, hi = grid[grid <= value].max(), grid[grid >= value].min()
+        assert lo <= getattr(model.params, key) <= hi, (key, model.params)
+
+
+def test_memory_forgets_old_observations():
+    model = SweepModel(memory=3)
+    for b, s, a in _transitions(SweepModelParams(0.2, 10.0, 20.0, 0.02), 3, seed=2):
+        model.observe(b, s, a)
+    for b, s, a in _transitions(SweepModelParams(0.0, 0.0, 90.0, 0.0), 3, seed=3):
+        model.observe(b, s, a)
+    assert model.params == SweepModelParams(0.0, 0.0, 90.0, 0.0)
+    model.reset()
+    assert model.params == model.prior and model.n_observed == 0
+
+
+def _disagreeing_case():
+    x, y = np.meshgrid(*GRID.axes_m(), indexing="ij")
+    cur = HeightMap(np.where((np.abs(x - 0.15) < 0.06) & (np.abs(y - 0.25) < 0.06), 0.02, 0.0), GRID)
+    tgt = HeightMap(np.where((x - 0.38) ** 2 + (y - 0.25) ** 2 < 0.07 ** 2, 0.01, 0.0), GRID)
+    return cur, tgt
+
+
+def test_lookahead_picks_the_lowest_predicted_emd_where_the_proxy_score_disagrees():
+    cur, tgt = _disagreeing_case()
+    prior = dict(residue=0.0, spill_per_m=5.0, repose_deg=33.0)
+    p = LookaheadPlanner(n_excess_candidates=0, adaptive=False, prior=prior)
+    sweep = p(cur, tgt, np.random.default_rng(0))
+    info = p.last_info
+    proxy_best, chosen = int(np.argmax(info["scores"])), info["best"]
+    assert chosen != proxy_best
+    # the predicted EMDs are what the model predicts, and the chosen sweep has the lowest
+    model = SweepModel(prior=SweepModelParams(**prior), adaptive=False)
+    for k in (proxy_best, chosen):
+        s = Sweep(info["candidate_starts_m"][k], info["candidate_ends_m"][k])
+        assert info["predicted_emd_mm"][k] == pytest.approx(emd_mm(model.predict(cur, s), tgt), rel=1e-9)
+    assert info["predicted_emd_mm"][chosen] == info["predicted_emd_mm"].min()
+    assert info["predicted_emd_mm"][chosen] < info["predicted_emd_mm"][proxy_best] - 10.0
+    np.testing.assert_allclose(sweep.start_m, info["candidate_starts_m"][chosen])
+    # OURS, seeded alike, sweeps its proxy-best candidate instead
+    ours = OursPlanner(delta_min_m=0.03, ot_mode="excess", back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32))
+    o = ours(cur, tgt, np.random.default_rng(0))
+    np.testing.assert_allclose(o.end_m, info["candidate_ends_m"][proxy_best])
+
+
+def test_lookahead_is_deterministic_and_horizon_two_plans():
+    cur, tgt = _disagreeing_case()
+    a = LookaheadPlanner()(cur, tgt, np.random.default_rng(4))
+    b = LookaheadPlanner()(cur, tgt, np.random.default_rng(4))
+    assert a == b
+    two = LookaheadPlanner(horizon=2, beam=2, n_candidates=10, n_excess_candidates=4)
+    s = two(cur, tgt, np.random.default_rng(4))
+    assert s.length_m > 0 and two.last_info["predicted_emd_mm"].size >= 1
+
+
+@pytest.mark.parametrize("kwargs, setting", [
+    ({"n_candidates": 0}, "planner.n_candidates"), ({"n_excess_candidates": -1}, "planner.n_excess_candidates"),
+    ({"horizon": 3}, "planner.horizon"), ({"beam": 0}, "planner.beam"), ({"memory": 0}, "planner.memory"),
+    ({"adaptive": "yes"}, "planner.adaptive"), ({"prior": {"stickiness": 1}}, "planner.prior"),
+    ({"prior": {"residue": 1.5}}, "residue"), ({"prior": {"repose_deg": 0}}, "repose_deg"),
+    ({"n_candidates": 2.5}, "planner.n_candidates"), ({"ot_mode": "half"}, "mode"),
+])
+def test_bad_options_name_the_setting(kwargs, setting):
+    with pytest.raises(ValueError, match=setting.replace(".", r"\.")):
+        LookaheadPlanner(**kwargs)
+
+
+def test_the_episode_shows_every_executed_sweep_to_the_planner(tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    from sandsim.episode import build, run_episode
+
+    conf = str((__import__("pathlib").Path(__file__).resolve().parent.parent / "conf"))
+    with initialize_config_dir(config_dir=conf, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["+task=gather", "backend=push_model", "sweeps=3",
+                                                       "planner=lookahead", "progress=false"])
+    ep = build(cfg)
+    seen = []
+    real = ep.planner.observe
+    ep.planner.observe = lambda b, s, a: (seen.append((b, s, a)), real(b, s, a))
+    summary = run_episode(ep, tmp_path)
+    assert len(seen) == summary["sweeps_done"] == 3
+    for (b, s, a), (b2, _, _) in zip(seen, seen[1:]):
+        assert b2 is a                                    # the next sweep starts from what was observed
+    assert all(push(b, s).heights_m.tolist() == a.heights_m.tolist() for b, s, a in seen)  # push world
+    assert ep.planner.model.params == SweepModelParams(0.0, 0.0, 90.0, 0.0)  # it learned the push model

@@ -70,7 +70,7 @@ class LookaheadPlanner(Planner):
         try:
             prior_params = SweepModelParams(**prior) if prior else None
         except TypeError:
-            raise ValueError(f"planner.prior: unknown keys in {dict(prior)!r}; valid: residue, spill_per_m, "
+            raise ValueError(f"planner.prior: unknown keys in {dict(prior)!r}; valid: residue_m, spill_per_m, "
                              "repose_deg, ahead_m") from None
         self.n_candidates, self.n_excess_candidates = int(n_candidates), int(n_excess_candidates)
         self.horizon, self.beam = int(horizon), int(beam)

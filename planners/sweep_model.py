@@ -4,11 +4,12 @@ The paper's push model (:mod:`planners.push_model`, Sec. III-E) moves every cell
 ``P`` to the sweep's end line. Real material leaves loose grains behind, leaks around the ends of a
 blade as the load ahead of it grows, and a deposit steeper than the material's angle of repose
 avalanches. :class:`SweepModel` predicts, for a sweep from ``X_start`` along ``n_fw`` over length
-``L``, each patch cell ``i`` (mass ``m_i``, along-sweep coordinate ``s_i``, lateral ``l_i``):
+``L``, each patch cell ``i`` (height ``h_i``, along-sweep coordinate ``s_i``, lateral ``l_i``; cells
+have equal areas, so heights stand for volumes):
 
-* ``residue * m_i`` stays in cell ``i``;
-* of the collected ``(1 - residue) m_i``, the fraction ``exp(-spill_per_m * (L - s_i))`` reaches the
-  end: it lands at ``X_i + (L - s_i) n_fw + ahead_m n_fw`` (the push model's prediction, moved
+* ``min(h_i, residue_m)`` stays in cell ``i`` (the loose grains a blade leaves on the table);
+* of the collected rest ``c_i = h_i - min(h_i, residue_m)``, the fraction
+  ``exp(-spill_per_m * (L - s_i))`` reaches the end: it lands at ``X_i + (L - s_i) n_fw + ahead_m n_fw`` (the push model's prediction, moved
   ``ahead_m`` in front of the blade's face);
 * the rest leaks sideways, half to each side, just outside the blade (lateral offset
   ``+-(w/2 + res/2)``) halfway between ``s_i`` and ``L``;
@@ -16,7 +17,7 @@ avalanches. :class:`SweepModel` predicts, for a sweep from ``X_start`` along ``n
   avalanche iterations, ``flux = max(0, h_i - h_j - tan(repose) dx) / 5``, mass conserving; walls
   are closed) until no step exceeds the angle by more than 0.1 mm.
 
-With ``residue = spill_per_m = ahead_m = 0`` and ``repose_deg = 90`` it is the push model.
+With ``residue_m = spill_per_m = ahead_m = 0`` and ``repose_deg = 90`` it is the push model.
 
 It adapts online: :meth:`SweepModel.observe` adds, for each parameter set of a fixed grid, the misfit
 ``sum |h~_pred - h~_after|`` (L1 between the normalised predicted and observed maps, dimensionless,
@@ -43,14 +44,14 @@ __all__ = ["SweepModelParams", "SweepModel", "relax", "DEFAULT_GRID", "DEFAULT_P
 class SweepModelParams:
     """Parameters of :class:`SweepModel` (see the module docstring)."""
 
-    residue: float = 0.0        # fraction of each swept cell's material left in place, [0, 1)
+    residue_m: float = 0.0      # height of material each swept cell keeps (loose grains), metres
     spill_per_m: float = 0.0    # side-spill rate of the carried load, 1/m
     repose_deg: float = 90.0    # deposits steeper than this avalanche (90: never), degrees
     ahead_m: float = 0.0        # the deposit lands this far in front of the blade's end, metres
 
     def __post_init__(self):
-        if not 0.0 <= self.residue < 1.0:
-            raise ValueError(f"sweep model residue must be in [0, 1), got {self.residue!r}")
+        if not (np.isfinite(self.residue_m) and self.residue_m >= 0):
+            raise ValueError(f"sweep model residue_m must be non-negative metres, got {self.residue_m!r}")
         if not (np.isfinite(self.spill_per_m) and self.spill_per_m >= 0):
             raise ValueError(f"sweep model spill_per_m must be a non-negative rate in 1/m, got {self.spill_per_m!r}")
         if not 0.0 < self.repose_deg <= 90.0:
@@ -59,15 +60,15 @@ class SweepModelParams:
             raise ValueError(f"sweep model ahead_m must be non-negative metres, got {self.ahead_m!r}")
 
 
-#: the fitted parameter grid: residue x spill_per_m x repose_deg x ahead_m
+#: the fitted parameter grid: residue_m x spill_per_m x repose_deg x ahead_m
 DEFAULT_GRID = {
-    "residue": (0.0, 0.02, 0.05, 0.1, 0.2),
+    "residue_m": (0.0, 0.0002, 0.0005, 0.001, 0.002),
     "spill_per_m": (0.0, 1.0, 2.5, 5.0, 10.0),
     "repose_deg": (20.0, 27.0, 33.0, 40.0, 50.0, 90.0),
     "ahead_m": (0.0, 0.02),
 }
 #: before any observation: loose grains, some spill, a sand-like slope
-DEFAULT_PRIOR = SweepModelParams(residue=0.02, spill_per_m=1.0, repose_deg=33.0, ahead_m=0.0)
+DEFAULT_PRIOR = SweepModelParams(residue_m=0.0002, spill_per_m=1.0, repose_deg=33.0, ahead_m=0.0)
 
 
 def relax(heights_m: np.ndarray, cell_m: float, repose_deg: float, tol_m: float = 1e-4,
@@ -142,8 +143,8 @@ class SweepModel:
         n, t = sweep.direction, sweep.normal
         m = h[moving]
         dist = sweep.length_m - s[moving]
-        h[moving] = p.residue * m
-        carried = (1.0 - p.residue) * m
+        h[moving] = np.minimum(m, p.residue_m)
+        carried = m - h[moving]
         arrive = carried * np.exp(-p.spill_per_m * dist)
         spilled = carried - arrive
         ends = xy[moving] + (dist + p.ahead_m)[:, None] * n

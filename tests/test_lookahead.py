@@ -39,7 +39,7 @@ def _transitions(true: SweepModelParams, n: int, seed: int = 0):
 def test_prediction_conserves_volume_and_the_zero_model_is_the_push_model():
     rng = np.random.default_rng(3)
     model = SweepModel()
-    for params in (SweepModelParams(), SweepModelParams(0.1, 5.0, 30.0, 0.02), SweepModelParams(0.05, 1.0, 20.0)):
+    for params in (SweepModelParams(), SweepModelParams(0.001, 5.0, 30.0, 0.02), SweepModelParams(0.0005, 1.0, 20.0)):
         for _ in range(5):
             hm, sw = _blobs(rng), _sweep(rng)
             pred = model.predict(hm, sw, params)
@@ -60,7 +60,7 @@ def test_relaxation_bounds_every_slope():
     np.testing.assert_array_equal(relax(h, 0.02, 90.0), h)
 
 
-@pytest.mark.parametrize("true", [SweepModelParams(0.05, 2.5, 33.0, 0.0), SweepModelParams(0.1, 10.0, 27.0, 0.02),
+@pytest.mark.parametrize("true", [SweepModelParams(0.0005, 2.5, 33.0, 0.0), SweepModelParams(0.001, 10.0, 27.0, 0.02),
                                   SweepModelParams(0.0, 0.0, 90.0, 0.0)])
 def test_fit_recovers_parameters_on_the_grid(true):
     model = SweepModel()
@@ -71,11 +71,11 @@ def test_fit_recovers_parameters_on_the_grid(true):
 
 def test_fit_recovers_parameters_off_the_grid_within_one_grid_step():
     """Stated tolerance: each fitted value is a grid neighbour of the true one."""
-    true = SweepModelParams(0.07, 3.5, 36.0, 0.0)
+    true = SweepModelParams(0.0007, 3.5, 36.0, 0.0)
     model = SweepModel()
     for before, sweep, after in _transitions(true, 10, seed=1):
         model.observe(before, sweep, after)
-    for key, value in (("residue", 0.07), ("spill_per_m", 3.5), ("repose_deg", 36.0)):
+    for key, value in (("residue_m", 0.0007), ("spill_per_m", 3.5), ("repose_deg", 36.0)):
         grid = np.array(DEFAULT_GRID[key])
         lo, hi = grid[grid <= value].max(), grid[grid >= value].min()
         assert lo <= getattr(model.params, key) <= hi, (key, model.params)
@@ -83,7 +83,7 @@ def test_fit_recovers_parameters_off_the_grid_within_one_grid_step():
 
 def test_memory_forgets_old_observations():
     model = SweepModel(memory=3)
-    for b, s, a in _transitions(SweepModelParams(0.2, 10.0, 20.0, 0.02), 3, seed=2):
+    for b, s, a in _transitions(SweepModelParams(0.002, 10.0, 20.0, 0.02), 3, seed=2):
         model.observe(b, s, a)
     for b, s, a in _transitions(SweepModelParams(0.0, 0.0, 90.0, 0.0), 3, seed=3):
         model.observe(b, s, a)
@@ -101,7 +101,7 @@ def _disagreeing_case():
 
 def test_lookahead_picks_the_lowest_predicted_emd_where_the_proxy_score_disagrees():
     cur, tgt = _disagreeing_case()
-    prior = dict(residue=0.0, spill_per_m=5.0, repose_deg=33.0)
+    prior = dict(residue_m=0.0, spill_per_m=5.0, repose_deg=33.0)
     p = LookaheadPlanner(n_excess_candidates=0, adaptive=False, prior=prior)
     sweep = p(cur, tgt, np.random.default_rng(0))
     info = p.last_info
@@ -135,7 +135,7 @@ def test_lookahead_is_deterministic_and_horizon_two_plans():
     ({"n_candidates": 0}, "planner.n_candidates"), ({"n_excess_candidates": -1}, "planner.n_excess_candidates"),
     ({"horizon": 3}, "planner.horizon"), ({"beam": 0}, "planner.beam"), ({"memory": 0}, "planner.memory"),
     ({"adaptive": "yes"}, "planner.adaptive"), ({"prior": {"stickiness": 1}}, "planner.prior"),
-    ({"prior": {"residue": 1.5}}, "residue"), ({"prior": {"repose_deg": 0}}, "repose_deg"),
+    ({"prior": {"residue_m": -0.001}}, "residue_m"), ({"prior": {"repose_deg": 0}}, "repose_deg"),
     ({"n_candidates": 2.5}, "planner.n_candidates"), ({"ot_mode": "half"}, "mode"),
 ])
 def test_bad_options_name_the_setting(kwargs, setting):

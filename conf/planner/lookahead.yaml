@@ -1,5 +1,5 @@
 # LOOKAHEAD: OURS's candidates plus excess-to-lack pairs, each predicted with an adaptive sweep model
-# (residue, side spill, avalanching; fitted online to the sweeps observed so far) and scored by the
+# (residue layer, side spill, avalanching; fitted online to the sweeps observed so far) and scored by the
 # predicted EMD to the target (planners/lookahead.py). Material-agnostic: it learns from height maps only.
 _target_: planners.LookaheadPlanner
 name: lookahead

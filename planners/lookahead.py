@@ -14,6 +14,11 @@ Candidates, per call:
    ``max(h~_S - h~_T, 0)``, an end from the lack map ``max(h~_T - h~_S, 0)``, each also with its start
    backed off along the pair's direction by ``back_offsets_m`` (cut at the workspace).
 
+The choice is conservative by default (``margin_mm="auto"``): the candidate with the best proxy score
+(OURS's choice) is kept unless another one is predicted to end at least ``margin_mm`` lower, with
+``"auto"`` the median of the model's own recent errors ``W1(h~_pred, h~_observed)`` on the sweeps it
+saw executed (0 before the first one); ``margin_mm=0`` is the plain argmin of the predicted EMD.
+
 With ``horizon=2`` the ``beam`` best first sweeps are each followed by the best second sweep from
 the candidates of their predicted map, and the first sweep of the best pair is returned (a two-step
 receding horizon; about ``beam + 1`` times the cost of ``horizon=1``).
@@ -22,6 +27,8 @@ It learns only from the height maps it observes, never from material parameters.
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 
@@ -42,6 +49,8 @@ class LookaheadPlanner(Planner):
         n_candidates: OURS candidates kept (highest proxy score first).
         n_excess_candidates: excess-to-lack candidate pairs drawn per call.
         horizon: 1 (greedy on the predicted EMD) or 2 (two-step receding horizon).
+        margin_mm: ``"auto"``, or a predicted EMD advantage (mm, >= 0) a candidate needs over the
+            proxy-best one to be chosen instead.
         beam: first sweeps expanded when ``horizon=2``.
         adaptive: fit the sweep model online (``False``: the prior throughout).
         memory: observed sweeps the fit uses.
@@ -54,7 +63,7 @@ class LookaheadPlanner(Planner):
     name = "lookahead"
 
     def __init__(self, n_candidates: int = 40, n_excess_candidates: int = 10, horizon: int = 1, beam: int = 4,
-                 adaptive: bool = True, memory: int = 20, prior: dict | None = None,
+                 margin_mm="auto", adaptive: bool = True, memory: int = 20, prior: dict | None = None,
                  alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = 0.03, ot_mode: str = "excess",
                  back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32), solver: str = "pot", **kw):
@@ -65,6 +74,10 @@ class LookaheadPlanner(Planner):
                 raise ValueError(f"planner.{key} must be an integer >= {low}, got {value!r}")
         if horizon not in (1, 2):
             raise ValueError(f"planner.horizon must be 1 or 2 sweeps, got {horizon!r}")
+        if not (margin_mm == "auto" or (isinstance(margin_mm, (int, float)) and not isinstance(margin_mm, bool)
+                                        and np.isfinite(margin_mm) and margin_mm >= 0)):
+            raise ValueError(f"planner.margin_mm must be 'auto' or a non-negative number of mm, got {margin_mm!r}")
+        self.margin_mm = margin_mm if margin_mm == "auto" else float(margin_mm)
         if not isinstance(adaptive, bool):
             raise ValueError(f"planner.adaptive must be true or false, got {adaptive!r}")
         try:
@@ -79,15 +92,25 @@ class LookaheadPlanner(Planner):
                                 ot_mode=ot_mode, back_offsets_m=back_offsets_m, width_m=self.width_m,
                                 workspace_m=self.workspace_m)
         self.model = SweepModel(prior=prior_params, adaptive=adaptive, memory=memory)
+        self.errors_mm: deque[float] = deque(maxlen=int(memory))   # the model's errors on executed sweeps
 
     # -- the planner interface ----------------------------------------------------------------------
 
     def observe(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> None:
-        """Fit the sweep model to one executed sweep (the observed maps before and after it)."""
+        """Record the model's error on one executed sweep, then fit it to what was observed."""
+        if not (before.is_empty or after.is_empty) and sweep.length_m > 0:
+            self.errors_mm.append(emd_mm(self.model.predict(before, sweep), after))
         self.model.observe(before, sweep, after)
 
+    @property
+    def margin(self) -> float:
+        """The predicted EMD advantage (mm) a candidate needs over the proxy-best one."""
+        if self.margin_mm != "auto":
+            return self.margin_mm
+        return float(np.median(self.errors_mm)) if self.errors_mm else 0.0
+
     def _plan(self, current: HeightMap, target: HeightMap, rng: np.random.Generator) -> Sweep:
-        starts, ends, proxy = self._candidates(current, target, rng)
+        starts, ends, proxy, n_ours = self._candidates(current, target, rng)
         preds = [self.model.predict(current, Sweep(a, b, self.width_m)) for a, b in zip(starts, ends)]
         value = np.array([emd_mm(p, target) for p in preds])
         first_value = value.copy()
@@ -95,7 +118,7 @@ class LookaheadPlanner(Planner):
             for k in np.argsort(value, kind="stable")[: self.beam]:
                 if preds[k].is_empty:
                     continue
-                s2, e2, _ = self._candidates(preds[k], target, rng)
+                s2, e2, _, _ = self._candidates(preds[k], target, rng)
                 second = [emd_mm(self.model.predict(preds[k], Sweep(a, b, self.width_m)), target)
                           for a, b in zip(s2, e2)]
                 value[k] = min(value[k], min(second))
@@ -104,8 +127,12 @@ class LookaheadPlanner(Planner):
             mask[keep] = value[keep]
             value = mask
         best = int(np.argmin(value))           # ties: the earlier candidate (higher proxy score)
+        margin = self.margin
+        if n_ours and value[0] - value[best] <= margin:   # candidate 0 is the proxy-best (OURS's choice)
+            best = 0
         self.last_info = {"candidate_starts_m": starts, "candidate_ends_m": ends, "scores": proxy,
-                          "predicted_emd_mm": first_value, "best": best, "model": self.model.describe()}
+                          "predicted_emd_mm": first_value, "best": best, "margin_mm": margin,
+                          "model": self.model.describe()}
         return Sweep(starts[best], ends[best], self.width_m,
                      meta={"predicted_emd_mm": float(first_value[best]), "n_candidates": int(len(starts)),
                            "model": self.model.describe()})
@@ -113,7 +140,8 @@ class LookaheadPlanner(Planner):
     # -- candidates ---------------------------------------------------------------------------------
 
     def _candidates(self, current: HeightMap, target: HeightMap, rng: np.random.Generator):
-        """``(starts (C, 2), ends (C, 2), proxy scores (C,))``: OURS's best, then excess-to-lack pairs."""
+        """``(starts (C, 2), ends (C, 2), proxy scores (C,), n_ours)``: OURS's ``n_ours`` best (highest
+        proxy score first), then the excess-to-lack pairs."""
         ours = self.ours
         plan = transport_plan(current, target, solver=ours.solver, mode=ours.ot_mode)
         delta_min = current.resolution_m if ours.delta_min_m is None else ours.delta_min_m
@@ -138,7 +166,7 @@ class LookaheadPlanner(Planner):
         idx = np.flatnonzero(from_ours)
         top = idx[np.argsort(-proxy[idx], kind="stable")[: self.n_candidates]]
         chosen = np.concatenate([top, np.flatnonzero(~from_ours)])
-        return starts[chosen], ends[chosen], proxy[chosen]
+        return starts[chosen], ends[chosen], proxy[chosen], len(top)
 
     def _excess_pairs(self, current: HeightMap, target: HeightMap, rng: np.random.Generator, workspace,
                       delta_min: float):

@@ -102,7 +102,7 @@ def _disagreeing_case():
 def test_lookahead_picks_the_lowest_predicted_emd_where_the_proxy_score_disagrees():
     cur, tgt = _disagreeing_case()
     prior = dict(residue_m=0.0, spill_per_m=5.0, repose_deg=33.0)
-    p = LookaheadPlanner(n_excess_candidates=0, adaptive=False, prior=prior)
+    p = LookaheadPlanner(n_excess_candidates=0, adaptive=False, prior=prior, margin_mm=0.0)
     sweep = p(cur, tgt, np.random.default_rng(0))
     info = p.last_info
     proxy_best, chosen = int(np.argmax(info["scores"])), info["best"]
@@ -121,6 +121,22 @@ def test_lookahead_picks_the_lowest_predicted_emd_where_the_proxy_score_disagree
     np.testing.assert_allclose(o.end_m, info["candidate_ends_m"][proxy_best])
 
 
+def test_margin_keeps_the_proxy_best_sweep_unless_the_predicted_gain_exceeds_it():
+    cur, tgt = _disagreeing_case()
+    prior = dict(residue_m=0.0, spill_per_m=5.0, repose_deg=33.0)
+    big = LookaheadPlanner(n_excess_candidates=0, adaptive=False, prior=prior, margin_mm=1000.0)
+    big(cur, tgt, np.random.default_rng(0))
+    assert big.last_info["best"] == int(np.argmax(big.last_info["scores"])) == 0
+    auto = LookaheadPlanner(n_excess_candidates=0, adaptive=False, prior=prior)
+    assert auto.margin == 0.0                        # no executed sweep seen yet
+    sweep = auto(cur, tgt, np.random.default_rng(0))
+    after = auto.model.predict(cur, sweep)           # a world that behaves like the model: error 0
+    auto.observe(cur, sweep, after)
+    assert auto.errors_mm[-1] == pytest.approx(0.0, abs=1e-9) and auto.margin == pytest.approx(0.0, abs=1e-9)
+    auto.observe(cur, sweep, cur)                    # nothing moved: the model was wrong by its predicted change
+    assert auto.margin == pytest.approx(0.5 * emd_mm(after, cur), rel=1e-6)
+
+
 def test_lookahead_is_deterministic_and_horizon_two_plans():
     cur, tgt = _disagreeing_case()
     a = LookaheadPlanner()(cur, tgt, np.random.default_rng(4))
@@ -137,6 +153,7 @@ def test_lookahead_is_deterministic_and_horizon_two_plans():
     ({"adaptive": "yes"}, "planner.adaptive"), ({"prior": {"stickiness": 1}}, "planner.prior"),
     ({"prior": {"residue_m": -0.001}}, "residue_m"), ({"prior": {"repose_deg": 0}}, "repose_deg"),
     ({"n_candidates": 2.5}, "planner.n_candidates"), ({"ot_mode": "half"}, "mode"),
+    ({"margin_mm": -1}, "planner.margin_mm"), ({"margin_mm": "big"}, "planner.margin_mm"),
 ])
 def test_bad_options_name_the_setting(kwargs, setting):
     with pytest.raises(ValueError, match=setting.replace(".", r"\.")):

@@ -7,6 +7,7 @@ n_candidates: 40          # OURS candidates kept, highest proxy score first
 n_excess_candidates: 10   # start ~ excess map, end ~ lack map (each also backed off)
 horizon: 1                # 1: greedy on the predicted EMD; 2: two-step receding horizon
 beam: 4                   # first sweeps expanded when horizon=2
+margin_mm: auto           # keep the proxy-best (OURS) sweep unless another is predicted this much better (auto: the model's recent error)
 adaptive: true            # fit the sweep model to the observed sweeps (false: the prior throughout)
 memory: 20                # observed sweeps the fit uses
 prior: null               # sweep-model parameters before any observation (null: planners.sweep_model.DEFAULT_PRIOR)

@@ -238,3 +238,20 @@ def test_a_grid_given_on_the_command_line_lists_its_never_started_runs(tmp_path)
     assert states == ["finished", "finished", "finished", "not started"]
     missing = next(r for r in res["records"] if r.state == "not started")
     assert "planner=ours" in missing.name and "seed=1" in missing.name     # job 1: ours, seed 1
+
+
+def test_the_reproduction_record_builds_from_a_study_folder(grid, tmp_path):
+    """benchmarks/reproduction/make_record.py on a study folder holding one small push-model 'table1'."""
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.reproduction.make_record import RECORD_COLUMNS, build
+
+    study = tmp_path / "study"
+    shutil.copytree(grid, study / "table1", ignore=shutil.ignore_patterns("report"))
+    (study / "study.log").write_text("== table1 start 2026-01-01T00:00:00Z\n== table1 end 2026-01-01T00:10:00Z\n")
+    text = build(study, tmp_path / "record")
+    rows = list(csv.DictReader(open(tmp_path / "record" / "runs.csv")))
+    assert list(rows[0]) == RECORD_COLUMNS and len(rows) == 4
+    assert {r["experiment"] for r in rows} == {"smoke"} and all(r["overrides"] for r in rows)
+    assert "| yes | Table I, 1-blob: lowest median final EMD OURS" in text or "| **no** | Table I, 1-blob" in text
+    assert "OURS ratio" in text and "repose floor" in text and "10.0 min" in text
+    assert "Not run yet" in text                           # table2, letters, materials are missing

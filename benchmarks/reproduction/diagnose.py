@@ -1,6 +1,6 @@
 """Where the final EMD of a study's runs comes from: stray grains, the angle of repose, the rest.
 
-    python benchmarks/reproduction/diagnose.py outputs/reproduction/table1 [--planner ours] [--angle-deg 32]
+    python benchmarks/reproduction/diagnose.py outputs/reproduction/table1 [--planner ours] [--angle-deg DEG]
 
 For every finished run (``heightmaps.npz``: target and final heights, metres) it measures
 
@@ -16,7 +16,7 @@ For every finished run (``heightmaps.npz``: target and final heights, metres) it
   bound on the EMD floor that the material's slope alone imposes.
 
 It prints, per task/init row and planner, the medians over runs, and the median of each cause's share
-of the final EMD. EMD: W1 between normalised height maps, Euclidean ground cost (planners.metrics).
+of the final EMD (SEP-N targets are grouped by task, not pooled as in Table II). EMD: W1 between normalised height maps, Euclidean ground cost (planners.metrics).
 """
 
 from __future__ import annotations
@@ -35,6 +35,10 @@ sys.path.insert(0, str(ROOT))
 
 from planners.heightmap import Grid, HeightMap  # noqa: E402
 from planners.metrics import emd_mm  # noqa: E402
+
+
+#: measured angles of repose of the simulated materials (README, "Materials": mean of seeds 0 and 1), deg
+REPOSE_DEG = {"sand": 32.0, "gravel": 27.8, "grit": 40.5, "wood_chips": 42.0}
 
 
 def _map(h: np.ndarray, res: float, origin) -> HeightMap:
@@ -79,8 +83,11 @@ def repose_floor_mm(target_m: np.ndarray, res_m: float, origin_m, angle_deg: flo
     return best
 
 
-def diagnose_run(run: Path, angle_deg: float, stray_mm: float) -> dict | None:
+def diagnose_run(run: Path, angle_deg: float | None, stray_mm: float) -> dict | None:
+    """The numbers of one run; ``angle_deg=None``: the run's material's angle (:data:`REPOSE_DEG`)."""
     s = json.loads((run / "summary.json").read_text())
+    if angle_deg is None:
+        angle_deg = REPOSE_DEG.get(str(s.get("material")), 32.0)
     with np.load(run / "heightmaps.npz") as z:
         target, final = np.asarray(z["target"]), np.asarray(z["final"])
         res, origin = float(z["resolution_m"]), tuple(np.asarray(z["origin_m"]))
@@ -94,41 +101,49 @@ def diagnose_run(run: Path, angle_deg: float, stray_mm: float) -> dict | None:
     e_kept = emd_mm(_map(kept, res, origin), _map(target, res, origin)) if kept.sum() > 0 else float("nan")
     floor, delta = repose_floor_mm(target, res, origin, angle_deg)
     return {"task": s["task"], "init": s["init"], "planner": s["planner"], "seed": s["seed"],
+            "material": s.get("material"),
             "final_emd_mm": e_final, "outside": float(final[~foot].sum() / tot),
             "stray": float(final[stray].sum() / tot), "emd_no_stray_mm": e_kept,
             "repose_floor_mm": floor, "floor_delta_m": delta, "initial_emd_mm": s["initial_emd_mm"]}
+
+
+def diagnose_folder(folder, planners=None, angle_deg: float | None = None, stray_mm: float = 1.0):
+    """``(markdown table, per-run rows)`` for the finished runs under ``folder`` (see the module doc)."""
+    per_row = defaultdict(list)
+    allrows = []
+    for run in sorted(p.parent for p in Path(folder).glob("*/summary.json")):
+        d = diagnose_run(run, angle_deg, stray_mm)
+        if d is None or (planners and d["planner"] not in planners):
+            continue
+        allrows.append(d)
+        per_row[(d["material"], d["task"], d["init"], d["planner"])].append(d)
+    lines = ["| material | task | init | planner | n | final EMD (mm) | without stray grains (mm) | repose floor (mm) | "
+             "mass outside the target | mass in stray grains | floor / final | stray grains' share of final |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (material, task, init, planner), ds in sorted(per_row.items()):
+        med = {k: float(np.nanmedian([d[k] for d in ds])) for k in
+               ("final_emd_mm", "emd_no_stray_mm", "repose_floor_mm", "outside", "stray")}
+        share_floor = np.median([d["repose_floor_mm"] / d["final_emd_mm"] for d in ds])
+        share_stray = np.median([(d["final_emd_mm"] - d["emd_no_stray_mm"]) / d["final_emd_mm"] for d in ds])
+        lines.append(f"| {material} | {task} | {init} | {planner} | {len(ds)} | {med['final_emd_mm']:.1f} | "
+                     f"{med['emd_no_stray_mm']:.1f} | {med['repose_floor_mm']:.1f} | {med['outside']:.2f} | "
+                     f"{med['stray']:.3f} | {share_floor:.2f} | {share_stray:.2f} |")
+    return "\n".join(lines) + "\n", allrows
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("folder", help="a multirun folder of the study")
     ap.add_argument("--planner", action="append", help="only these planners (repeatable; default all)")
-    ap.add_argument("--angle-deg", type=float, default=32.0, help="angle of repose (sand: 32 deg, README)")
+    ap.add_argument("--angle-deg", type=float, default=None,
+                    help="angle of repose, deg (default: each run's material's measured angle, REPOSE_DEG)")
     ap.add_argument("--stray-mm", type=float, default=1.0, help="cells below this mean height are stray grains")
     ap.add_argument("--json", help="also write the per-run numbers to this JSON file")
     args = ap.parse_args(argv)
-    runs = sorted(p.parent for p in Path(args.folder).glob("*/summary.json"))
-    per_row = defaultdict(list)
-    allrows = []
-    for run in runs:
-        d = diagnose_run(run, args.angle_deg, args.stray_mm)
-        if d is None or (args.planner and d["planner"] not in args.planner):
-            continue
-        allrows.append(d)
-        per_row[(d["task"][:6] if d["task"].startswith("sep") else d["task"], d["init"], d["planner"])].append(d)
-    print("| task | init | planner | n | final EMD | no-stray EMD | repose floor | outside | stray | "
-          "floor / final | (final - no-stray) / final |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for (task, init, planner), ds in sorted(per_row.items()):
-        med = {k: float(np.nanmedian([d[k] for d in ds])) for k in
-               ("final_emd_mm", "emd_no_stray_mm", "repose_floor_mm", "outside", "stray")}
-        share_floor = np.median([d["repose_floor_mm"] / d["final_emd_mm"] for d in ds])
-        share_stray = np.median([(d["final_emd_mm"] - d["emd_no_stray_mm"]) / d["final_emd_mm"] for d in ds])
-        print(f"| {task} | {init} | {planner} | {len(ds)} | {med['final_emd_mm']:.1f} | {med['emd_no_stray_mm']:.1f} "
-              f"| {med['repose_floor_mm']:.1f} | {med['outside']:.2f} | {med['stray']:.3f} | {share_floor:.2f} "
-              f"| {share_stray:.2f} |")
+    table, rows = diagnose_folder(args.folder, args.planner, args.angle_deg, args.stray_mm)
+    print(table)
     if args.json:
-        Path(args.json).write_text(json.dumps(allrows, indent=1))
+        Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0
 
 

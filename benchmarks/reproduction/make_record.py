@@ -36,6 +36,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.reproduction.diagnose import diagnose_folder  # noqa: E402
 from sandsim.io import atomic_write_text  # noqa: E402
 from sandsim.report import (INIT_LABELS, PLANNER_LABELS, ReportError, paper_markdown,  # noqa: E402
                             ratio_of_medians, table_markdown, write_report)
@@ -101,7 +102,7 @@ def _fmt(x: float) -> str:
 
 def build(study: Path, record: Path) -> str:
     record.mkdir(parents=True, exist_ok=True)
-    rows, sections, verdicts, walls = [], [], [], {}
+    rows, sections, verdicts, walls, causes = [], [], [], {}, []
     times = _times(study)
     for preset in PRESETS:
         folder = study / preset
@@ -146,6 +147,8 @@ def build(study: Path, record: Path) -> str:
                                  "Letters, median over the letters of the per-letter medians: "
                                  + ", ".join(f"{PLANNER_LABELS[p]} {over[p]:.1f}" for p in over) + " mm"))
         sections.append("\n".join(body))
+        table, _ = diagnose_folder(folder)
+        causes += [f"### `+experiment={preset}`", "", table]
         for (p, fig), name in FIGURES.items():
             if p == preset and (folder / "report" / f"{fig}.png").is_file():
                 shutil.copyfile(folder / "report" / f"{fig}.png", record / name)
@@ -215,6 +218,17 @@ def build(study: Path, record: Path) -> str:
         "## Diagnosis of the rows OURS does not win, and of the gaps to the paper",
         "",
         diagnosis.read_text().strip() if diagnosis.is_file() else "(none written yet)",
+        "",
+        "## Where the final EMD comes from (`benchmarks/reproduction/diagnose.py`)",
+        "",
+        "Per row, medians over the runs: the final EMD; the EMD once the material of cells holding under "
+        "1 mm (a few loose grains: one 2.5 mm-radius grain in a 2 cm cell is 0.16 mm) is removed; the "
+        "*repose floor*, the lowest EMD to the target of a slope-limited pile (flat top, flanks at the "
+        "material's measured angle of repose, footprint grown from the target's) holding the same volume, "
+        "which no planner can beat because the flat-topped, vertical-sided targets cannot stand; the "
+        "fraction of the final material outside the target and in loose grains.",
+        "",
+        *causes,
         "",
         "## Tables",
         "",

@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.reproduction.diagnose import diagnose_folder  # noqa: E402
 from sandsim.io import atomic_write_text  # noqa: E402
 from sandsim.report import (INIT_LABELS, PLANNER_LABELS, ReportError, paper_markdown,  # noqa: E402
-                            ratio_of_medians, table_markdown, write_report)
+                            ratio_of_medians, table_markdown, table_of, write_report)
 
 PRESETS = ("table1", "table2", "letters", "materials")
 RECORD_COLUMNS = ["experiment", "task", "task_seed", "init", "planner", "material", "seed", "sweeps",
@@ -115,6 +115,10 @@ def build(study: Path, record: Path) -> str:
             sections.append(f"### {preset}\n\nNo report: {exc}\n")
             continue
         records = res["records"]
+        diag_table, diag_rows = diagnose_folder(folder)
+        floors: dict[tuple, list[float]] = {}
+        for d in diag_rows:
+            floors.setdefault((table_of(d["task"])[0], d["init"]), []).append(d["repose_floor_mm"])
         counts = {s: sum(r.state == s for r in records) for s in ("finished", "failed", "unfinished", "not started")}
         walls[preset] = [float(r.key("wall_s")) for r in records if r.state == "finished" and r.key("wall_s")]
         for line in csv.DictReader(io.StringIO((folder / "report" / "runs.csv").read_text())):
@@ -138,6 +142,10 @@ def build(study: Path, record: Path) -> str:
                     if paper is not None and np.isfinite(ratio):
                         line += (f"; OURS ratio {ratio:.2f} vs the paper's {paper:.2f}"
                                  + (" (at or below)" if ratio <= paper else f" (above by {ratio - paper:.2f})"))
+                        floor = floors.get((t.key, row))
+                        initial = t.cells[(row, "initial")]["median"]
+                        if floor and initial > 0:
+                            line += f"; repose floor {np.median(floor) / initial:.2f} of the initial EMD"
                 verdicts.append(("yes" if ok else "**no**", line))
             if t.key == "letters":
                 over = {p: float(np.median([t.cells[(r, p)]["median"] for r in t.rows if t.cells[(r, p)]["n"]]))
@@ -147,8 +155,7 @@ def build(study: Path, record: Path) -> str:
                                  "Letters, median over the letters of the per-letter medians: "
                                  + ", ".join(f"{PLANNER_LABELS[p]} {over[p]:.1f}" for p in over) + " mm"))
         sections.append("\n".join(body))
-        table, _ = diagnose_folder(folder)
-        causes += [f"### `+experiment={preset}`", "", table]
+        causes += [f"### `+experiment={preset}`", "", diag_table]
         for (p, fig), name in FIGURES.items():
             if p == preset and (folder / "report" / f"{fig}.png").is_file():
                 shutil.copyfile(folder / "report" / f"{fig}.png", record / name)

@@ -133,8 +133,10 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
         for stale in ("failed.json", "summary.json"):
             (out / stale).unlink(missing_ok=True)
     job_cfg = with_rerun(cfg, out)
-    if multirun and "sandsim.sim.runtime" in sys.modules:  # a reused worker: a fresh Taichi for this job
-        sys.modules["sandsim.sim.runtime"].reset_taichi()
+    if multirun and "sandsim.sim.runtime" in sys.modules:
+        # a reused worker keeps its Taichi runtime (and its compiled kernels) from job to job; a job on
+        # another backend.arch restarts it
+        sys.modules["sandsim.sim.runtime"].allow_restart(True)
     try:
         try:
             summary = run(job_cfg, out)
@@ -152,16 +154,24 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
         print(f"sandsim: the episode stopped: {exc} (metrics so far are in {out})", file=sys.stderr)
         if not multirun:
             raise
+        _fresh_taichi_after_a_failure()
         return FAILED, None
     except Exception as exc:  # ConfigError or a crash: in a multirun, record it and go on
         if not multirun:
             raise
+        _fresh_taichi_after_a_failure()
         status = "config_error" if isinstance(exc, ConfigError) else "error"
         _write_failure(out, cfg, status, exc)
         print(f"sandsim: job failed ({status}): {exc}  -> {out}/failed.json", file=sys.stderr, flush=True)
         return FAILED, None
     print(one_line(summary) + f"  -> {out}", flush=True)
     return FINISHED, summary
+
+
+def _fresh_taichi_after_a_failure() -> None:
+    """The next job of this worker starts on a fresh Taichi runtime (whatever the failed one left)."""
+    if "sandsim.sim.runtime" in sys.modules:
+        sys.modules["sandsim.sim.runtime"].reset_taichi()
 
 
 def is_taichi_launch_glitch(exc: BaseException) -> bool:

@@ -289,13 +289,14 @@ def test_failing_jobs_do_not_stop_the_multirun_and_set_the_exit_status(tmp_path)
     assert not list(sweep.glob("*/summary.json"))
 
 
-def test_each_multirun_job_gets_its_own_taichi_runtime(tmp_path):
-    """joblib reuses worker processes: a job in a reused process starts a fresh Taichi runtime, and the
-    same job gives the same result as in a fresh process (one Taichi thread: bit-reproducible). Run in
-    a subprocess, since resetting Taichi would free the fields of other tests' scenes in this one."""
+def test_a_multirun_worker_keeps_its_taichi_runtime_from_job_to_job(tmp_path):
+    """joblib reuses worker processes: the next job runs on the same Taichi program (no recompiling)
+    with the same result as in a fresh process (one Taichi thread: bit-reproducible); a failed job
+    leaves the next one a fresh runtime. In a subprocess, so that resets touch no other test's scene."""
     script = f"""
 import json, taichi as ti
 from hydra import compose, initialize_config_dir
+import sandsim.episode as episode
 from sandsim.orchestration import run_job
 from sandsim.sim import runtime
 with initialize_config_dir(config_dir={str(ROOT / "conf")!r}, version_base="1.3"):
@@ -305,14 +306,22 @@ out = []
 for k in range(2):
     status, summary = run_job(cfg, {str(tmp_path)!r} + f"/job{{k}}", multirun=True)
     out.append([status, summary["final_emd_mm"], id(ti.lang.impl.get_runtime().prog), runtime.current_arch()])
+real = episode.run
+def broken(cfg, out_dir):
+    real(cfg, out_dir)
+    raise RuntimeError("crashed after the episode")
+episode.run = broken
+status, _ = run_job(cfg, {str(tmp_path)!r} + "/job2", multirun=True)
+out.append([status, None, None, runtime.current_arch()])
 print("RESULT " + json.dumps(out))
 """
     r = subprocess.run([PY, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
-    (a, b), = [json.loads(line[7:]) for line in r.stdout.splitlines() if line.startswith("RESULT ")]
+    (a, b, c), = [json.loads(line[7:]) for line in r.stdout.splitlines() if line.startswith("RESULT ")]
     assert a[0] == b[0] == FINISHED and a[3] == b[3] == "cpu"
     assert a[1] == b[1]          # the same job, the same result
-    assert a[2] != b[2]          # a new Taichi program for the second job
+    assert a[2] == b[2]          # on the same Taichi program: its kernels were compiled once
+    assert c[0] == FAILED and c[3] is None   # after a failure the runtime was reset
 
 
 def _taichi_glitch():

@@ -10,14 +10,20 @@ from __future__ import annotations
 import logging
 import os
 
-__all__ = ["ARCHS", "ensure_taichi", "current_arch", "cpu_threads", "reset_taichi"]
+__all__ = ["ARCHS", "ensure_taichi", "current_arch", "cpu_threads", "reset_taichi", "allow_restart"]
 
 log = logging.getLogger("sandsim.sim")
 
 #: The architectures a config may name.
 ARCHS = ("cpu", "cuda", "vulkan", "auto")
 
-_state: dict = {"arch": None, "threads": None}
+_state: dict = {"arch": None, "threads": None, "restartable": False}
+
+
+def allow_restart(flag: bool = True) -> None:
+    """Let :func:`ensure_taichi` restart the runtime on another architecture instead of refusing
+    (multirun workers, whose jobs may ask for different ``backend.arch`` values)."""
+    _state["restartable"] = bool(flag)
 
 
 def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool = False,
@@ -37,9 +43,12 @@ def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool
         raise ValueError(f"backend.arch={arch!r} is not a Taichi architecture; valid: {', '.join(ARCHS)}")
     if _state["arch"] is not None:
         if arch not in ("auto", _state["arch"]):
-            raise ValueError(f"Taichi already runs on {_state['arch']!r} in this process; "
-                             f"backend.arch={arch!r} needs a new process")
-        return _state["arch"]
+            if not _state["restartable"]:
+                raise ValueError(f"Taichi already runs on {_state['arch']!r} in this process; "
+                                 f"backend.arch={arch!r} needs a new process")
+            reset_taichi()
+        else:
+            return _state["arch"]
     import taichi as ti
 
     target = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "auto": ti.gpu}[arch]
@@ -79,8 +88,10 @@ def cpu_threads() -> int:
 def reset_taichi() -> None:
     """End this process's Taichi runtime (if any), so the next :func:`ensure_taichi` starts afresh.
 
-    Called at the start of every multirun job: Hydra's joblib launcher reuses worker processes, and
-    each job gets its own Taichi initialisation (and no fields of an earlier job's scene)."""
+    A multirun worker (Hydra's joblib launcher reuses processes) keeps its runtime from job to job:
+    the solver holds only ``ti.ndarray`` data, freed with its scene, so a job needs no fresh runtime,
+    and keeping it saves recompiling every kernel for every job. It is reset after a job that failed,
+    and when a job asks for another architecture (:func:`allow_restart`)."""
     if _state["arch"] is None:
         return
     import taichi as ti

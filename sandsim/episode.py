@@ -33,7 +33,8 @@ from sandsim.io import CsvAppender, atomic_save_npz, atomic_write_json
 from sandsim.tasks import Task
 from sandsim.world import World, WorldError
 
-__all__ = ["Episode", "EpisodeCallback", "build", "run", "ConfigError", "METRICS_HEADER"]
+__all__ = ["Episode", "EpisodeCallback", "build", "run", "ConfigError", "METRICS_HEADER", "episode_rngs",
+           "start_episode", "measure"]
 
 log = logging.getLogger("sandsim")
 
@@ -176,8 +177,24 @@ def available(group: str) -> list[str]:
     return sorted(p.stem for p in root.glob("*.yaml"))
 
 
-def _metrics(current: HeightMap, target: HeightMap, threshold: float) -> tuple[float, float]:
+def measure(current: HeightMap, target: HeightMap, threshold: float) -> tuple[float, float]:
+    """An episode's metrics of ``current`` against ``target``: ``(EMD in mm, IoU at threshold_m)``."""
     return emd_mm(current, target), iou(current, target, threshold)
+
+
+def episode_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """The random generators of the episode with ``seed``: ``(target's, planner's)``. The planner's
+    one is drawn from once per sweep, in order (:class:`sandsim.envs.PlannerPolicy` replays it)."""
+    return np.random.default_rng([seed, 1]), np.random.default_rng([seed, 2])
+
+
+def start_episode(ep: Episode, rng_target: np.random.Generator) -> tuple[HeightMap, HeightMap]:
+    """Lay out the initial distribution in ``ep.world`` and draw the target: ``(initial, target)``."""
+    ep.world.reset(ep.init)
+    initial = ep.world.observe()
+    if initial.grid != ep.grid:
+        raise WorldError(f"backend {ep.meta['backend']} observed a map on {initial.grid}, expected {ep.grid}")
+    return initial, ep.task.target(initial, rng_target)
 
 
 def run(cfg: DictConfig, out_dir) -> dict:
@@ -191,18 +208,13 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     if hasattr(ep.world, "set_output_dir"):  # worlds that write files of their own (hardware trajectories)
         ep.world.set_output_dir(out)
-    rng_target = np.random.default_rng([ep.seed, 1])
-    rng_plan = np.random.default_rng([ep.seed, 2])
+    rng_target, rng_plan = episode_rngs(ep.seed)
     summary: dict[str, Any] = dict(ep.meta)
     summary["status"] = "running"
     t_start = time.perf_counter()
     with ep.world:
-        ep.world.reset(ep.init)
-        initial = ep.world.observe()
-        if initial.grid != ep.grid:
-            raise WorldError(f"backend {ep.meta['backend']} observed a map on {initial.grid}, expected {ep.grid}")
-        target = ep.task.target(initial, rng_target)
-        e0, i0 = _metrics(initial, target, ep.iou_threshold_m)
+        initial, target = start_episode(ep, rng_target)
+        e0, i0 = measure(initial, target, ep.iou_threshold_m)
         summary.update(initial_emd_mm=e0, initial_iou=i0, iou_threshold_m=ep.iou_threshold_m)
         metrics = CsvAppender(out / "metrics.csv", METRICS_HEADER)
         steps_log = open(out / "steps.jsonl", "w", encoding="utf-8")
@@ -230,7 +242,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
                 info = ep.world.execute(sweep) or {}
                 lost += float(info.get("lost_volume_m3", 0.0))
                 current = ep.world.observe()
-                e, i = _metrics(current, target, ep.iou_threshold_m)
+                e, i = measure(current, target, ep.iou_threshold_m)
                 row = {"step": step, "emd_mm": e, "iou": i, "plan_ms": plan_ms}
                 metrics.append(row)
                 steps_log.write(json.dumps({"step": step, "sweep": sweep.to_dict(),
@@ -251,7 +263,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
                 bar.close()
             metrics.close()
             steps_log.close()
-        final_emd, final_iou = _metrics(current, target, ep.iou_threshold_m)
+        final_emd, final_iou = measure(current, target, ep.iou_threshold_m)
         summary.update(
             status=status, sweeps_done=done, final_emd_mm=final_emd, final_iou=final_iou,
             emd_ratio=final_emd / e0 if e0 > 0 else 0.0, lost_volume_m3=lost,

@@ -147,7 +147,7 @@ def compose_config(overrides=()) -> DictConfig:
             return compose(config_name="config", overrides=overrides)
     except ValueError as exc:  # a running Hydra app: compose in its place, then give it back
         if "GlobalHydra is already initialized" not in str(exc):
-            raise
+            raise ConfigError(_compose_message(overrides, exc)) from None
     except Exception as exc:  # noqa: BLE001 - Hydra's errors carry the reason; turn them into ConfigError
         raise ConfigError(_compose_message(overrides, exc)) from None
     from hydra.core.global_hydra import GlobalHydra
@@ -474,8 +474,11 @@ class PlannerPolicy:
 
     def __init__(self, planner=None, seed: int = 0, env=None, grid: Grid | None = None, **settings):
         self._env = env.unwrapped if env is not None else None
+        if self._env is not None and not isinstance(self._env, ShapingEnv):
+            raise TypeError(f"PlannerPolicy(env=...) takes one (wrapped) ShapingEnv, got {type(self._env).__name__}; "
+                            "for a vector env make one policy per environment, without env=")
         if planner is None:
-            if not isinstance(self._env, ShapingEnv):
+            if self._env is None:
                 raise TypeError("PlannerPolicy(planner=None) takes the environment's planner: pass env=")
             planner = self._env.cfg.planner
         self.planner = _make_planner(planner, settings)

@@ -274,6 +274,9 @@ def test_planner_policy_defaults_and_float32_observations():
         plain({"height": np.zeros((2, 25, 25), np.float32), "target": np.zeros((2, 25, 25), np.float32)})
     with pytest.raises(TypeError, match="env="):
         PlannerPolicy()
+    venv = gym.make_vec(ENV_ID, num_envs=1, vectorization_mode="sync", task="letter", backend="push_model")
+    with pytest.raises(TypeError, match="one policy per environment"):
+        PlannerPolicy("ours", env=venv)
 
 
 def test_sim_planner_policy_matches_the_cli(tmp_path):

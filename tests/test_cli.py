@@ -48,6 +48,8 @@ def test_cli_letter_episode(tmp_path):
     assert hm["final"].sum() == pytest.approx(hm["initial"].sum())
     assert float(hm["resolution_m"]) == 0.02
     assert len((out / "steps.jsonl").read_text().splitlines()) == 50
+    modes = {f: (out / f).stat().st_mode & 0o777 for f in ("metrics.csv", "summary.json", "heightmaps.npz")}
+    assert len(set(modes.values())) == 1, modes  # atomic result files too get the umask's permissions
 
 
 def test_run_function_overrides(tmp_path):

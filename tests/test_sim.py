@@ -277,7 +277,7 @@ def test_neighbour_lists_match_brute_force(box, gpu_loops):
     pos = pos[np.argsort(rng.random(len(pos)))]
     solver.set_particles(pos)
     solver.rebuild(everyone=True)
-    x = solver.positions()
+    x = solver.positions(spawn_order=False)  # the rows the neighbour lists index
     nb, nnb = solver.nb.to_numpy(), solver.nnb.to_numpy()
     radius = (2 + solver.params.skin_radii) * mat.radius_m
     tree = cKDTree(x)
@@ -313,7 +313,7 @@ def test_gpu_sort_matches_the_serial_sort():
         solver.rebuilds = 1  # the next rebuild sorts the index list only
         solver.rebuild()
         got.append([solver.order.to_numpy(), solver.act.to_numpy()[: solver.na], solver.nb.to_numpy(),
-                    solver.nnb.to_numpy(), solver.positions()])
+                    solver.nnb.to_numpy(), solver.positions(spawn_order=False)])
         assert 0 < solver.na < 4000
     for other in got[1:]:
         for a, b in zip(got[0], other):
@@ -372,3 +372,35 @@ def test_woken_grain_falls_like_a_fresh_one():
     for _ in range(10):
         solver.substep()
     assert solver.positions()[0, 2] == fresh
+
+
+def test_positions_keep_the_spawn_order_across_rebuilds():
+    """The solver re-sorts its particle arrays by cell (every ``RESORT_EVERY`` rebuilds); the public
+    readers still return row ``i`` for the ``i``-th particle placed. Over one substep a grain moves
+    less than a radius (the time-step check) while any other grain is at least ~d away, so a row
+    within a radius of where it was is the same particle."""
+    from sandsim.sim import Scene
+
+    scene = Scene("sand")
+    rng = np.random.default_rng(11)
+    g = np.stack(np.meshgrid(np.arange(14), np.arange(14), np.arange(6), indexing="ij"), -1).reshape(-1, 3)
+    pos = np.array([0.15, 0.15, 0.01]) + 0.007 * g + rng.uniform(-5e-4, 5e-4, g.shape)
+    order = rng.permutation(len(pos))  # placed in no particular cell order
+    vel = rng.uniform(-0.4, 0.4, pos.shape)
+    scene.place_particles(pos[order], vel[order])
+    np.testing.assert_array_equal(scene.positions(), pos[order].astype(np.float32))
+    solver, r = scene.solver, scene.material.radius_m
+    for _ in range(30):  # the cloud flies apart and falls: grains change cells
+        scene.solver.substep()
+    a, pid_a = scene.positions(), solver.pid.to_numpy()[: scene.n].copy()
+    internal_a = solver.positions(spawn_order=False)
+    solver.rebuilds = solver.RESORT_EVERY * 10  # the next substep rebuilds and re-sorts the arrays
+    solver._force_rebuild = True
+    scene.solver.substep()
+    b, pid_b = scene.positions(), solver.pid.to_numpy()[: scene.n]
+    assert not np.array_equal(pid_a, pid_b), "the re-sort did not change the solver's order"
+    assert np.abs(b - a).max() > 0  # the grains moved
+    assert np.linalg.norm(b - a, axis=1).max() < r  # ... and every row is still the same grain
+    moved = np.linalg.norm(solver.positions(spawn_order=False) - internal_a, axis=1)
+    assert moved.max() > 2 * r  # the internal rows, by contrast, now hold other grains
+    assert scene.velocities().shape == scene.positions().shape and scene.asleep().shape == (scene.n,)

@@ -6,7 +6,7 @@ Python API (see the README's simulator section)::
     scene = Scene("sand")                       # material by name; Taichi starts on first use
     scene.spawn(init, volume_m3=1e-3, rng=rng)  # particles after an InitialDistribution, settled
     scene.step(0.5)                             # advance 0.5 s
-    x = scene.positions()                       # (N, 3) metres, table frame
+    x = scene.positions()                       # (N, 3) metres, table frame, rows in spawn order
     hm = scene.heightmap()                      # sensed 2 cm HeightMap (depth camera + fusion)
     info = scene.execute_sweep(sweep)           # lower, sweep, lift, settle
     info = scene.execute_tool_path(t_s, position_m, yaw_rad)   # any spatula path
@@ -207,8 +207,18 @@ class Scene:
                 "settled": bool(settled)}
 
     def positions(self) -> np.ndarray:
-        """Particle positions ``(N, 3)``, metres, table frame."""
+        """Particle positions ``(N, 3)``, metres, table frame. Row ``i`` is always the ``i``-th
+        particle placed or spawned (the solver re-sorts its own arrays by cell now and then), so
+        two calls compare particle by particle."""
         return self.solver.positions().astype(float)
+
+    def velocities(self) -> np.ndarray:
+        """Particle velocities ``(N, 3)``, m/s, rows as in :meth:`positions`."""
+        return self.solver.velocities().astype(float)
+
+    def asleep(self) -> np.ndarray:
+        """``(N,)`` booleans, true for a sleeping particle, rows as in :meth:`positions`."""
+        return self.solver.asleep()
 
     def surface_heights(self, grid: Grid | None = None) -> np.ndarray:
         """Top-surface height per cell (m) straight from the particles (no camera)."""
@@ -294,7 +304,9 @@ class Scene:
         if sweep.length_m <= 0:
             return {"sim_s": 0.0, "substeps": 0, "max_speed_mps": 0.0, "wall_s": 0.0,
                     "lost_volume_m3": self.lost_volume_m3(), "n_particles": self.n}
-        top = float(self.solver.positions()[:, 2].max() + self.material.radius_m) if self.n else 0.0
+        top = 0.0
+        if self.n:
+            top = float(self.solver.positions(spawn_order=False)[:, 2].max() + self.material.radius_m)
         walls = self.grid.extent_m if self.walls else None
         t, pos, yaw = sweep_tool_path(sweep, self.spatula, top, walls,
                                       keep_off_m=2 * self.material.diameter_m)
@@ -308,7 +320,7 @@ class Scene:
         """Bulk volume (m^3) of the particles outside the grid's rectangle."""
         if self.n == 0:
             return 0.0
-        x = self.solver.positions()
+        x = self.solver.positions(spawn_order=False)  # a count: the order does not matter
         out = ~self.grid.contains(x[:, :2])
         return float(out.sum() * self.material.particle_volume_m3 / self.material.packing_fraction)
 

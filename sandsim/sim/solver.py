@@ -297,6 +297,10 @@ class GranularSolver:
         self._predicted = None
         self.rebuild()
 
+    # The readers below return row ``i`` for the ``i``-th particle given to :meth:`set_particles`
+    # (``spawn_order=True``, the default): rebuilds re-sort the arrays by cell every
+    # :attr:`RESORT_EVERY` rebuilds, and ``pid`` maps the solver's rows back. ``spawn_order=False``
+    # gives the solver's own rows, the order of the neighbour lists ``nb`` (tests, order-free sums).
     def _read(self, arr, spawn_order: bool) -> np.ndarray:
         a = arr.to_numpy()[: self.n]
         if not spawn_order:
@@ -305,16 +309,18 @@ class GranularSolver:
         out[self.pid.to_numpy()[: self.n]] = a
         return out
 
-    def positions(self, spawn_order: bool = False) -> np.ndarray:
-        """Committed positions ``(N, 3)``, metres (solver order, or the order they were set in)."""
+    def positions(self, spawn_order: bool = True) -> np.ndarray:
+        """Committed positions ``(N, 3)``, metres, in the order the particles were set in (or the
+        solver's current order with ``spawn_order=False``)."""
         return self._read(self.x, spawn_order)
 
-    def velocities(self, spawn_order: bool = False) -> np.ndarray:
-        """Velocities ``(N, 3)``, m/s (solver order, or the order the particles were set in)."""
+    def velocities(self, spawn_order: bool = True) -> np.ndarray:
+        """Velocities ``(N, 3)``, m/s, in the order the particles were set in (see :meth:`positions`)."""
         return self._read(self.v, spawn_order)
 
-    def asleep(self) -> np.ndarray:
-        return self.cnt.to_numpy()[: self.n] >= self.params.sleep_substeps
+    def asleep(self, spawn_order: bool = True) -> np.ndarray:
+        """``(N,)`` booleans, true for a sleeping particle (order as in :meth:`positions`)."""
+        return self._read(self.cnt, spawn_order) >= self.params.sleep_substeps
 
     def wake_all(self) -> None:
         K.set_sleep(self.cnt, self.n, 0)

@@ -81,11 +81,11 @@ class SweepMotionPlanner:
                           ("move_speed_mps", move_speed_mps, m.cartesian_speed_max_mps),
                           ("cartesian_accel_mps2", cartesian_accel_mps2, m.cartesian_accel_max_mps2)):
             if not 0 < v <= hi:
-                raise ValueError(f"backend.{nm}={v} must be in (0, {hi}] for robot model {m.name}")
+                raise ValueError(f"backend.motion.{nm}={v} must be in (0, {hi}] for robot model {m.name}")
         for nm, v in (("velocity_scale", velocity_scale), ("acceleration_scale", acceleration_scale),
                       ("validation_margin", validation_margin)):
             if not 0 < v <= 1:
-                raise ValueError(f"backend.{nm}={v} must be in (0, 1]")
+                raise ValueError(f"backend.motion.{nm}={v} must be in (0, 1]")
         self.sweep_speed_mps = float(sweep_speed_mps)
         self.move_speed_mps = float(move_speed_mps)
         self.limits = TimingLimits(m.dq_max_radps * velocity_scale, m.ddq_max_radps2 * acceleration_scale,

@@ -78,8 +78,8 @@ def _instantiate(node, what: str, **kwargs):
     try:
         return instantiate(node, **kwargs)
     except Exception as exc:  # Hydra wraps constructor errors in InstantiationException
-        cause = exc
-        while cause.__cause__ is not None:
+        cause = exc  # the constructor's own error: the first one in the chain not raised by Hydra
+        while cause.__cause__ is not None and type(cause).__module__.startswith(("hydra.", "omegaconf.")):
             cause = cause.__cause__
         if isinstance(cause, TypeError) and "unexpected keyword argument" in str(cause):
             raise ConfigError(f"{what}: {cause}; valid settings: {', '.join(_parameters(node))}") from None
@@ -114,15 +114,18 @@ def build(cfg: DictConfig) -> Episode:
         if key not in cfg or cfg[key] is None:
             raise ConfigError(f"the config has no '{key}' group; choose one with {key}=<name>")
     ws = cfg.workspace
+    size = _numbers(ws.size_m, "workspace.size_m")
+    origin = _numbers(ws.get("origin_m", (0.0, 0.0)), "workspace.origin_m")
+    resolution = _number(ws.resolution_m, "workspace.resolution_m")
     try:
-        grid = Grid.for_workspace(tuple(ws.size_m), float(ws.resolution_m), tuple(ws.get("origin_m", (0.0, 0.0))))
+        grid = Grid.for_workspace(size, resolution, origin)
     except ValueError as exc:
         raise ConfigError(f"workspace: {exc}") from None
     seed = cfg.get("seed", 0)
     if not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"seed={seed!r} must be a non-negative integer")
-    volume = float(cfg.volume_m3)
-    if not volume > 0:
+    volume = _number(cfg.volume_m3, "volume_m3")
+    if not volume > 0 or not np.isfinite(volume):
         raise ConfigError(f"volume_m3={cfg.volume_m3!r} must be a positive volume in m^3")
     x0, x1, y0, y1 = grid.extent_m
     init_cfg = OmegaConf.to_container(cfg.init, resolve=True)
@@ -132,6 +135,11 @@ def build(cfg: DictConfig) -> Episode:
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"init: {exc}") from None
     task = _instantiate(cfg.task, "task")
+    try:  # a target that cannot be drawn (disks that do not fit) is a configuration error too
+        if hasattr(task, "check"):
+            task.check(grid, target_rng(seed))
+    except ValueError as exc:
+        raise ConfigError(f"task: {exc}") from None
     planner = _instantiate(cfg.planner, "planner")
     if not isinstance(planner, Planner):
         raise ConfigError(f"planner._target_ must build a planners.Planner, got {type(planner).__name__}")
@@ -140,13 +148,20 @@ def build(cfg: DictConfig) -> Episode:
         sweeps = getattr(task, "default_sweeps", None) or init.default_sweeps
     if not isinstance(sweeps, int) or sweeps < 0:
         raise ConfigError(f"sweeps={sweeps!r} must be a non-negative integer number of sweeps")
-    threshold = float(cfg.get("metrics", {}).get("iou_threshold_m", DEFAULT_IOU_THRESHOLD_M))
-    if threshold < 0:
+    threshold = _number(cfg.get("metrics", {}).get("iou_threshold_m", DEFAULT_IOU_THRESHOLD_M),
+                        "metrics.iou_threshold_m")
+    if not threshold >= 0:
         raise ConfigError(f"metrics.iou_threshold_m={threshold} must be non-negative metres")
     factory = _instantiate(cfg.backend, "backend", _partial_=True)
     try:
         world = factory(grid=grid, volume_m3=volume)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, FileNotFoundError) as exc:
+        raise ConfigError(f"backend: {exc}") from None
+    try:  # e.g. volume_m3=1e9: more material than the world holds
+        if hasattr(world, "check_initial"):
+            world.check_initial(init)
+    except ValueError as exc:
+        world.close()
         raise ConfigError(f"backend: {exc}") from None
     callbacks = [_instantiate(c, f"callbacks.{k}") for k, c in (cfg.get("callbacks") or {}).items() if c]
     meta = {
@@ -162,6 +177,26 @@ def build(cfg: DictConfig) -> Episode:
         meta["material"] = cfg.material.get("name")
     return Episode(world, planner, task, init, grid, sweeps, seed, threshold, callbacks, meta,
                    bool(cfg.get("progress", True)))
+
+
+def _number(value, key: str) -> float:
+    """``value`` as a float, or a :class:`ConfigError` naming ``key``."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{key}={value!r} is not a number") from None
+
+
+def _numbers(values, key: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in values)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{key}={values!r} must be a list of numbers, e.g. [0.5, 0.5]") from None
+
+
+def target_rng(seed: int) -> np.random.Generator:
+    """The generator an episode of ``seed`` draws its target from."""
+    return np.random.default_rng([seed, 1])
 
 
 def no_task_message() -> str:
@@ -191,7 +226,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     if hasattr(ep.world, "set_output_dir"):  # worlds that write files of their own (hardware trajectories)
         ep.world.set_output_dir(out)
-    rng_target = np.random.default_rng([ep.seed, 1])
+    rng_target = target_rng(ep.seed)
     rng_plan = np.random.default_rng([ep.seed, 2])
     summary: dict[str, Any] = dict(ep.meta)
     summary["status"] = "running"

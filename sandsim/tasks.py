@@ -46,12 +46,20 @@ class Task:
 
     def target(self, current: HeightMap, rng: np.random.Generator) -> HeightMap:
         """The target height map on ``current.grid`` holding ``current.volume_m3``."""
-        if self.seed is not None:
-            rng = np.random.default_rng([int(self.seed), 104729])
         if current.is_empty:
             raise ValueError(f"task={self.name}: the current height map holds no material to shape")
-        values = shapes.rasterise(self.profile(current.grid.extent_m, rng), current.grid)
-        return shapes.to_volume(values, current.grid, current.volume_m3, f"task={self.name}")
+        return shapes.to_volume(self._shape(current.grid, rng), current.grid, current.volume_m3, f"task={self.name}")
+
+    def check(self, grid, rng: np.random.Generator) -> None:
+        """Raise ``ValueError`` when :meth:`target` with ``rng`` could not draw a shape on ``grid``
+        (disks that do not fit, a shape outside every cell): the episode checks it before it runs."""
+        if not self._shape(grid, rng).sum() > 0:
+            raise ValueError(f"task={self.name}: the shape covers no cell of the {grid.shape} grid")
+
+    def _shape(self, grid, rng: np.random.Generator) -> np.ndarray:
+        if self.seed is not None:
+            rng = np.random.default_rng([int(self.seed), 104729])
+        return shapes.rasterise(self.profile(grid.extent_m, rng), grid)
 
     def describe(self) -> dict:
         return {"task": self.name}
@@ -202,13 +210,17 @@ def load_mask(path, invert: bool = False) -> np.ndarray:
     if path is None or str(path) == "":
         raise ValueError("task=image needs task.path=<a .png image or a .npy 2-D array>")
     p = Path(str(path)).expanduser()
+    if p.is_dir():
+        raise ValueError(f"task.path={path}: is a folder (give a .png image or a .npy 2-D array)")
     if not p.is_file():
         raise ValueError(f"task.path={path}: no such file (give a .png image or a .npy 2-D array)")
     suffix = p.suffix.lower()
+    if suffix not in (".npy", ".png"):
+        raise ValueError(f"task.path={path}: unsupported file type {suffix!r}; valid: .png, .npy")
     try:
         if suffix == ".npy":
             arr = np.load(p, allow_pickle=False).astype(float)
-        elif suffix == ".png":
+        else:
             from PIL import Image as PILImage
 
             with PILImage.open(p) as im:
@@ -218,12 +230,8 @@ def load_mask(path, invert: bool = False) -> np.ndarray:
                     arr = grey * alpha
                 else:
                     arr = np.asarray(im.convert("L"), dtype=float) / 255.0
-        else:
-            raise ValueError(f"task.path={path}: unsupported file type {suffix!r}; valid: .png, .npy")
-    except ValueError:
-        raise
-    except Exception as exc:  # unreadable or corrupt file
-        raise ValueError(f"task.path={path}: cannot read the file ({exc})") from exc
+    except Exception as exc:  # unreadable, corrupt, pickled or non-numeric: never a traceback
+        raise ValueError(f"task.path={path}: cannot read it as a {suffix} mask ({type(exc).__name__}: {exc})") from None
     if arr.ndim != 2 or min(arr.shape) < 1:
         raise ValueError(f"task.path={path}: expected a 2-D mask, got an array of shape {arr.shape}")
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):

@@ -48,6 +48,10 @@ class World(ABC):
     def execute(self, sweep: Sweep) -> dict:
         """Carry out one sweep; returns step info for the metrics (e.g. ``lost_volume_m3``)."""
 
+    def check_initial(self, init: InitialDistribution) -> None:
+        """Raise ``ValueError`` (naming the setting) when this world cannot hold ``init`` with its
+        :attr:`volume_m3`; called before the episode runs. Every world accepts anything by default."""
+
     def particles_m(self):
         """Particle positions ``(N, 3)`` in the table frame, metres, for worlds that have particles
         (the simulator); ``None`` otherwise. Used by loggers only."""

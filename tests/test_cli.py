@@ -82,28 +82,118 @@ def test_no_task_explains(tmp_path):
         assert name in r.stderr
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["+task=nosuch"], "Available options in 'task'"),
+@pytest.fixture(scope="module")
+def bad_files(tmp_path_factory):
+    """Target files that cannot be masks: corrupt, wrong type, wrong shape, no material."""
+    from PIL import Image
+
+    d = tmp_path_factory.mktemp("bad_inputs")
+    (d / "corrupt.png").write_bytes(b"\x89PNG\r\n\x1a\nnot really a png")
+    (d / "mask.txt").write_text("1 0\n0 1\n")
+    np.save(d / "cube.npy", np.ones((3, 3, 3)))
+    nan = np.ones((5, 5))
+    nan[2, 2] = np.nan
+    np.save(d / "nan.npy", nan)
+    np.save(d / "negative.npy", -np.ones((5, 5)))
+    np.save(d / "zeros.npy", np.zeros((5, 5)))
+    np.save(d / "pickled.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    (d / "truncated.npy").write_bytes((d / "zeros.npy").read_bytes()[:100])
+    np.save(d / "text.npy", np.array([["a", "b"], ["c", "d"]]))
+    Image.fromarray(np.zeros((8, 8), np.uint8)).save(d / "black.png")
+    (d / "folder.png").mkdir()
+    return d
+
+
+# The catalogue of bad inputs: every one is answered before the run by exactly one line
+# "sandsim: error: ..." naming the setting (the needle), exit status 2, and no results in the run folder.
+BAD_INPUTS = [
+    # the command line (composition, before Hydra starts)
+    (["+task=nosuch"], "'task' has no option 'nosuch'. Available options in 'task': gather"),
     (["+task=gather", "planner=nosuch"], "Available options in 'planner'"),
     (["+task=gather", "init=nosuch"], "Available options in 'init'"),
-    (["+task=letter", "task.letter=7"], "A-Z"),
+    (["+task=gather", "backend=nosuch"], "Available options in 'backend'"),
+    (["+task=gather", "material=quicksand"], "'material' has no option 'quicksand'"),
+    (["+experiment=nosuch"], "Available options in 'experiment'"),
+    (["task=gather"], "+task=gather"),
+    (["+task=gather", "planner.alpha=3"], "unknown setting 'planner.alpha'"),
+    (["+task=gather", "seed=["], "seed=[: not a valid override"),
+    # the config
+    (["+task=gather", "seed=-1"], "seed=-1"),
+    (["+task=gather", "seed=abc"], "seed='abc'"),
+    (["+task=gather", "sweeps=-3"], "sweeps=-3"),
+    (["+task=gather", "sweeps=1.5"], "sweeps=1.5"),
+    (["+task=gather", "volume_m3=-1"], "volume_m3=-1"),
+    (["+task=gather", "volume_m3=1e9"], "volume_m3=1e+09 piles up to"),
+    (["+task=gather", "volume_m3=abc"], "volume_m3='abc' is not a number"),
+    (["+task=gather", "workspace.resolution_m=-0.02"], "resolution_m"),
+    (["+task=gather", "workspace.resolution_m=abc"], "workspace.resolution_m='abc'"),
+    (["+task=gather", "workspace.size_m=0.5"], "workspace.size_m"),
+    (["+task=gather", "metrics.iou_threshold_m=-1"], "metrics.iou_threshold_m"),
+    (["+task=gather", "task.radius_m=-0.1"], "task.radius_m"),
+    (["+task=gather", "task.margin_m=-1"], "task.margin_m"),
+    (["+task=sep4", "task.radius_m=0.2"], "could not place 4 disks of radius 0.2 m"),
+    (["+task=letter", "task.letter=7"], "task.letter=7"),
     (["+task=letter", "task.letter=ab"], "A-Z"),
+    # target images and arrays
     (["+task=image"], "task.path"),
     (["+task=image", "task.path=/nonexistent/x.png"], "no such file"),
-    (["+task=gather", "task.radius_m=-0.1"], "radius_m"),
-    (["+task=gather", "sweeps=-3"], "sweeps"),
-    (["+task=gather", "volume_m3=-1"], "volume_m3"),
-    (["+task=gather", "workspace.resolution_m=-0.02"], "resolution_m"),
-    (["+task=gather", "planner.n_samples=0"], "n_samples"),
+    (["+task=image", "task.path={files}/corrupt.png"], "corrupt.png: cannot read it as a .png mask"),
+    (["+task=image", "task.path={files}/mask.txt"], "unsupported file type '.txt'"),
+    (["+task=image", "task.path={files}/cube.npy"], "cube.npy: expected a 2-D mask"),
+    (["+task=image", "task.path={files}/nan.npy"], "nan.npy: the mask must hold finite"),
+    (["+task=image", "task.path={files}/negative.npy"], "negative.npy: the mask must hold finite, non-negative"),
+    (["+task=image", "task.path={files}/zeros.npy"], "zeros.npy: the mask is empty"),
+    (["+task=image", "task.path={files}/black.png"], "black.png: the mask is empty"),
+    (["+task=image", "task.path={files}/pickled.npy"], "pickled.npy: cannot read it as a .npy mask"),
+    (["+task=image", "task.path={files}/truncated.npy"], "truncated.npy: cannot read it"),
+    (["+task=image", "task.path={files}/text.npy"], "text.npy: cannot read it"),
+    (["+task=image", "task.path={files}/folder.png"], "folder.png: is a folder"),
+    # planners
+    (["+task=gather", "planner.n_samples=0"], "planner.n_samples"),
     (["+task=gather", "planner.solver=magic"], "pot, highs, clarabel"),
-])
-def test_bad_input_fails_cleanly(tmp_path, args, needle):
+    (["+task=gather", "planner.alpha_minus=-1"], "planner.alpha_minus"),
+    (["+task=gather", "planner.delta_refine_m=-0.01"], "planner.delta_refine_m"),
+    (["+task=gather", "planner=max_ot", "planner.n_samples=3"], "unknown setting 'planner.n_samples'"),
+    # hardware options (fake robot, nothing moves)
+    (["+task=gather", "backend=hardware", "backend.robot=nosuch"], "backend.robot='nosuch'"),
+    (["+task=gather", "backend=hardware", "backend.robot_model=xyz"], "backend.robot_model='xyz'"),
+    (["+task=gather", "backend=hardware", "backend.sensor=nosuch"], "backend.sensor='nosuch'"),
+    (["+task=gather", "backend=hardware", "backend.sensor=replay"], "backend.replay_path"),
+    (["+task=gather", "backend=hardware", "backend.sensor=replay", "backend.replay_path=/nonexistent"],
+     "backend.replay_path='/nonexistent' does not exist"),
+    (["+task=gather", "backend=hardware", "backend.robot=none"], "backend.robot=none"),
+    (["+task=gather", "backend=hardware", "backend.robot=franky"], "backend.hostname"),
+    (["+task=gather", "backend=hardware", "backend.spatula_width_m=0"], "backend.spatula_width_m=0"),
+    (["+task=gather", "backend=hardware", "backend.motion.sweep_speed_mps=-1"], "backend.motion.sweep_speed_mps"),
+    (["+task=gather", "backend=hardware", "backend.fake.world=mars"], "backend.fake.world='mars'"),
+    (["+task=gather", "backend=hardware", "backend.camera.width_px=0"], "backend.camera.width_px=0"),
+    # the simulator
+    (["+task=gather", "backend=sim", "backend.arch=tpu"], "backend.arch='tpu'"),
+    (["+task=gather", "backend=sim", "backend.solver.substep_hz=100"], "substep_hz >= 400"),
+    (["+task=gather", "backend=sim", "volume_m3=0.2"], "volume_m3=0.2 needs"),
+    (["+task=gather", "backend=sim", "workspace.resolution_m=0.004"], "workspace.resolution_m"),
+]
+
+
+@pytest.mark.parametrize("args,needle", BAD_INPUTS, ids=[" ".join(a) for a, _ in BAD_INPUTS])
+def test_bad_input_is_refused_in_one_line(tmp_path, bad_files, args, needle):
     out = tmp_path / "run"
-    r = _cli(*args, "backend=push_model", f"hydra.run.dir={out}")
-    assert r.returncode != 0
-    assert needle in r.stderr + r.stdout
-    for f in ("metrics.csv", "summary.json", "heightmaps.npz", "steps.jsonl"):
+    args = [a.replace("{files}", str(bad_files)) for a in args]
+    backend = [] if any(a.startswith("backend=") for a in args) else ["backend=push_model"]
+    r = _cli(*args, *backend, "progress=false", f"hydra.run.dir={out}")
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert len(lines) == 1 and lines[0].startswith("sandsim: error: "), r.stderr[-2000:]
+    assert needle in lines[0]
+    for f in ("metrics.csv", "summary.json", "heightmaps.npz", "steps.jsonl", "failed.json", "trajectories"):
         assert not (out / f).exists()
+
+
+def test_the_catalogue_covers_every_kind_of_input():
+    assert len(BAD_INPUTS) >= 25
+    text = [" ".join(a) for a, _ in BAD_INPUTS]
+    assert sum("backend=hardware" in t for t in text) >= 5 and sum("task.path=" in t for t in text) >= 5
+    assert sum("planner" in t for t in text) >= 5
 
 
 def test_image_task_cli(tmp_path):

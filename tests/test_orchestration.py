@@ -164,9 +164,9 @@ def test_gather_targets_differ_by_seed_and_agree_across_planners_and_inits():
 
 def test_unknown_preset_lists_the_presets():
     r = _cli("-m", "+experiment=tabel1", *BASE)
-    assert r.returncode != 0
+    assert r.returncode == 2
     text = r.stdout + r.stderr
-    assert "experiment/tabel1" in text
+    assert "'experiment' has no option 'tabel1'" in text
     for name in ("letters", "smoke", "table1", "table2"):
         assert name in text
 

@@ -90,6 +90,8 @@ class HardwareWorld(World):
                              "or backend.dry_run=true")
         self.dry_run = bool(dry_run)
         self.spatula_width_m = float(spatula_width_m)
+        if not self.spatula_width_m > 0:
+            raise ValueError(f"backend.spatula_width_m={spatula_width_m!r} must be a positive width in metres")
         self.model = load_robot_model(robot_model)
         self.setup = ArmSetup(self.model, pose_matrix(base_xyz_m, base_rpy_rad), pose_matrix(tool_xyz_m, tool_rpy_rad))
         geometry = dict(geometry or {})
@@ -146,6 +148,10 @@ class HardwareWorld(World):
         self.sweeps_planned = 0
         self.last_plan = None
 
+    def check_initial(self, init: InitialDistribution) -> None:
+        if self.scene is not None:  # the fake world the fake robot sweeps
+            self.scene.check_initial(init)
+
     # -- construction helpers ------------------------------------------------------------------
     def _make_sensor(self, sensor, grid, camera, fusion, replay_path, replay_frame, seed):
         from hardware.kinematics import pose_matrix
@@ -163,7 +169,11 @@ class HardwareWorld(World):
                                   int(camera.get("fps", 30)), camera.get("serial"))
             return DepthHeightMapSource(cam, grid, T_table_cam, frames, **fusion)
         w, h = int(camera.get("width_px", 320)), int(camera.get("height_px", 240))
-        K = pinhole_intrinsics(w, h, float(camera.get("fov_x_rad", np.radians(60.0))))
+        fov = float(camera.get("fov_x_rad", np.radians(60.0)))
+        for key, value, ok in (("width_px", w, w >= 1), ("height_px", h, h >= 1), ("fov_x_rad", fov, 0 < fov < np.pi)):
+            if not ok:
+                raise ValueError(f"backend.camera.{key}={value!r}: need a positive image size and 0 < fov_x_rad < pi")
+        K = pinhole_intrinsics(w, h, fov)
         cam = FakeDepthCamera(self.scene.observe, K, T_table_cam, (h, w), float(camera.get("noise_m", 0.001)), seed)
         return DepthHeightMapSource(cam, grid, T_table_cam, frames, **fusion)
 

@@ -19,14 +19,27 @@ class PushModelWorld(World):
 
     Args:
         keep_lateral: pushed cells keep their lateral offset (True) or all end at ``X_end``.
+        max_height_m: the initial distribution may pile the material at most this high (metres;
+            the simulator's domain is 0.6 m tall): ``volume_m3=1e9`` is a typo, not an experiment.
     """
 
     name = "push_model"
 
-    def __init__(self, grid: Grid, volume_m3: float, keep_lateral: bool = True, **_ignored):
+    def __init__(self, grid: Grid, volume_m3: float, keep_lateral: bool = True, max_height_m: float = 0.6,
+                 **_ignored):
         super().__init__(grid, volume_m3)
+        if not max_height_m > 0:
+            raise ValueError(f"backend.max_height_m={max_height_m!r} must be a positive height in metres")
         self.keep_lateral = bool(keep_lateral)
+        self.max_height_m = float(max_height_m)
         self._map: HeightMap | None = None
+
+    def check_initial(self, init: InitialDistribution) -> None:
+        peak = float(init.heightmap(self.grid, self.volume_m3).heights_m.max())
+        if not peak <= self.max_height_m:
+            raise ValueError(f"volume_m3={self.volume_m3:g} piles up to {peak:.3g} m high with init={init.name}, "
+                             f"above backend.max_height_m={self.max_height_m:g} m; use a smaller volume_m3 "
+                             f"(the default is 1 litre, 1.0e-3)")
 
     def reset(self, init: InitialDistribution) -> None:
         self._map = init.heightmap(self.grid, self.volume_m3)

@@ -154,7 +154,7 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
             raise
         return FAILED, None
     except Exception as exc:  # ConfigError or a crash: in a multirun, record it and go on
-        if not multirun:
+        if not multirun or is_job_interrupted(exc):
             raise
         status = "config_error" if isinstance(exc, ConfigError) else "error"
         _write_failure(out, cfg, status, exc)
@@ -162,6 +162,12 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
         return FAILED, None
     print(one_line(summary) + f"  -> {out}", flush=True)
     return FINISHED, summary
+
+
+def is_job_interrupted(exc: BaseException) -> bool:
+    """submitit stopping the job at its time-limit signal (``UncompletedJobError`` raised from its
+    signal handler): the run is unfinished, not failed, and its folder gets no ``failed.json``."""
+    return type(exc).__name__ == "UncompletedJobError" and type(exc).__module__.startswith("submitit")
 
 
 def is_taichi_launch_glitch(exc: BaseException) -> bool:
@@ -216,7 +222,8 @@ except ImportError:  # pragma: no cover - hydra is a dependency
 
 class MultirunTally(_HydraCallback):
     """Hydra callback (``hydra.callbacks``): after a multirun, print how many jobs finished, failed or
-    are unfinished, and how to make the report; exit with status 1 when any job failed."""
+    are unfinished (a cluster job cancelled or stopped at its time limit), and how to make the report;
+    exit with status 1 when any job failed or is unfinished."""
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = config.hydra.sweep.dir
@@ -225,5 +232,8 @@ class MultirunTally(_HydraCallback):
               f"{len(t['unfinished'])} unfinished. Report: python -m sandsim.report {sweep_dir}", flush=True)
         for name in t[FAILED]:
             print(f"  failed: {name} (see {Path(sweep_dir) / name / 'failed.json'})", flush=True)
-        if t[FAILED]:
+        for name in t["unfinished"]:
+            print(f"  unfinished: {name} (the same command with hydra.sweep.dir={sweep_dir} runs it again)",
+                  flush=True)
+        if t[FAILED] or t["unfinished"]:
             sys.exit(1)

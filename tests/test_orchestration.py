@@ -347,3 +347,68 @@ def test_taichi_first_launch_glitch_is_retried_once(monkeypatch, tmp_path, failu
     with pytest.raises(RuntimeError):
         orchestration.run_job(cfg, tmp_path / "single", multirun=False)
     assert len(calls) == 1
+
+
+def test_job_stopped_by_submitit_is_unfinished_not_failed(monkeypatch, tmp_path):
+    """submitit's time-limit handler raises UncompletedJobError inside the job: the run stays
+    unfinished (metrics so far, no failed.json) instead of being recorded as a failure."""
+    from submitit.core.utils import UncompletedJobError
+
+    from sandsim import episode, orchestration
+
+    def stopped(cfg, out):
+        (Path(out) / "metrics.csv").parent.mkdir(parents=True, exist_ok=True)
+        (Path(out) / "metrics.csv").write_text("step,emd_mm,iou,plan_ms\n0,1.0,0.1,0.0\n")
+        raise UncompletedJobError("Job not requeued because: timed-out too many times.")
+
+    monkeypatch.setattr(episode, "run", stopped)
+    cfg = _compose(["+task=gather", "sweeps=1", "rerun.enabled=false", *BASE])
+    with pytest.raises(UncompletedJobError):
+        orchestration.run_job(cfg, tmp_path / "job", multirun=True)
+    assert not (tmp_path / "job" / "failed.json").exists()
+    assert orchestration.tally(tmp_path)["unfinished"] == ["job"]
+
+
+def test_slurm_launcher_counts_jobs_without_a_result_and_goes_on(capsys):
+    """hydra/launcher=slurm collects every job: one SLURM cancelled (no result), one stopped inside
+    (a failed JobReturn) and one finished; the first two are reported, none ends the multirun."""
+    from hydra.core.utils import JobReturn, JobStatus
+    from submitit.core.utils import UncompletedJobError
+
+    from hydra_plugins.sandsim_launcher.slurm_launcher import SlurmLauncher
+
+    class FakeJob:
+        def __init__(self, job_id, state, outcome):
+            self.job_id, self.state, self._outcome = job_id, state, outcome
+
+        def results(self):
+            if isinstance(self._outcome, Exception):
+                raise self._outcome
+            return [self._outcome]
+
+    done = JobReturn(status=JobStatus.COMPLETED, _return_value=("finished", {}))
+    jobs = [FakeJob("7_0", "COMPLETED", done),
+            FakeJob("7_1", "CANCELLED by 0", UncompletedJobError("Job 7_1 (task: 0) has not produced any output")),
+            FakeJob("7_2", "FAILED", JobReturn(status=JobStatus.FAILED, _return_value=RuntimeError("stopped")))]
+    out = [SlurmLauncher._result(j, k, [f"seed={k}"]) for k, j in enumerate(jobs)]
+    assert out[0] is done
+    assert all(r.status == JobStatus.COMPLETED and r.return_value is None for r in out[1:])
+    err = capsys.readouterr().err
+    assert "job #1 (SLURM job 7_1, CANCELLED by 0) ended without a result" in err
+    assert "job #2 (SLURM job 7_2, FAILED) ended without a result" in err and "RuntimeError: stopped" in err
+
+
+def test_tally_lists_unfinished_runs_and_sets_the_exit_status(tmp_path, capsys):
+    from sandsim.orchestration import MultirunTally
+
+    (tmp_path / "0_done").mkdir()
+    (tmp_path / "0_done" / "summary.json").write_text("{}")
+    (tmp_path / "1_cut" / ".hydra").mkdir(parents=True)
+    cfg = OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}}})
+    with pytest.raises(SystemExit) as stop:
+        MultirunTally().on_multirun_end(cfg)
+    assert stop.value.code == 1
+    out = capsys.readouterr().out
+    assert "1 finished, 0 failed, 1 unfinished" in out and "unfinished: 1_cut" in out
+    (tmp_path / "1_cut" / "summary.json").write_text("{}")
+    MultirunTally().on_multirun_end(cfg)  # everything finished: no exit

@@ -4,6 +4,10 @@
 defaults:
   - submitit_slurm
 
+# submitit's launcher, except that a job SLURM cancels or times out is counted unfinished instead of
+# ending the multirun (hydra_plugins/sandsim_launcher/slurm_launcher.py); job states come from sacct,
+# so the cluster needs accounting (slurmdbd)
+_target_: hydra_plugins.sandsim_launcher.slurm_launcher.SlurmLauncher
 timeout_min: 60          # wall-clock limit per run; a 50-sweep simulator episode fits easily
 cpus_per_task: 2
 mem_gb: 8

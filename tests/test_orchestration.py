@@ -210,19 +210,32 @@ def test_failed_job_in_a_multirun_leaves_failed_json(tmp_path):
 
 # -- launchers and kill-and-resume ----------------------------------------------------------------
 
+def _submitit_logs(sweep: Path) -> str:
+    """Every file submitit left (name, size, the logs' last lines): what a failure needs to be understood."""
+    out = []
+    for f in sorted((sweep / ".submitit").rglob("*")):
+        if f.is_file():
+            out.append(f"{f.relative_to(sweep)} ({f.stat().st_size} B)")
+            if f.suffix in (".out", ".err"):
+                out += ["    " + ln for ln in f.read_text(errors="replace").splitlines()[-15:]]
+    return "\n".join(out) or "(no submitit files)"
+
+
 def test_submitit_local_multirun(tmp_path):
-    """The SLURM path (submitit) run locally. One job: with two concurrent submitit_local jobs, the
-    second job's controller process twice died at start-up without a line of output during full-suite
-    runs on the loaded 2-core machine (submitit 1.5.4; not understood, not seen when run alone)."""
+    """The SLURM path (submitit) run locally, two jobs at once (the grid of the smoke preset with one
+    planner). Twice in December, in full-suite runs on the loaded 2-core machine, the second job's
+    controller died at start-up without output; not reproduced since in 70 such grids (140 jobs) run
+    alone, beside each other and beside the suite's process-heavy tests (see the README). If it
+    happens again, the assertion message holds submitit's files and logs."""
     sweep = tmp_path / "grid"
-    r = _cli("-m", "+experiment=smoke", "planner=max_ot", "seed=1", "sweeps=1", "rerun.enabled=false",
+    r = _cli("-m", "+experiment=smoke", "planner=max_ot", "sweeps=1", "rerun.enabled=false",
              "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=5", f"hydra.sweep.dir={sweep}",
              *BASE, timeout=180)
-    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.returncode == 0, r.stdout + r.stderr + "\n" + _submitit_logs(sweep)
     summaries = sorted(sweep.glob("*/summary.json"))
-    assert len(summaries) == 1
-    assert json.loads(summaries[0].read_text())["seed"] == 1
-    assert list(sweep.glob(".submitit/*/*_result.pkl")), "the job did not run through submitit"
+    assert len(summaries) == 2, _submitit_logs(sweep)
+    assert {json.loads(p.read_text())["seed"] for p in summaries} == {0, 1}
+    assert len(list(sweep.glob(".submitit/*/*_result.pkl"))) == 2, "the jobs did not run through submitit"
 
 
 def _check_run_files(run_dir: Path, sweeps: int) -> None:

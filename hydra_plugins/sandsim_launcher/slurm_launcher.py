@@ -12,7 +12,8 @@ A job runs until SLURM's time limit (``timeout_min``). submitit's warning signal
 ``signal_delay_s`` before the limit, or at once when the limit is shorter than that) is ignored:
 submitit would stop the job there to checkpoint and requeue it, but an episode has no checkpoint
 to resume from, so stopping early only loses sweeps (with the defaults, a job with
-``timeout_min=1`` was stopped 2 s after it started).
+``timeout_min=1`` was stopped 2 s after it started). The same signal announces a preemption: a
+preempted job is not requeued either, it ends unfinished.
 
 Job states come from ``sacct``, so the cluster needs accounting (slurmdbd), as real clusters have;
 ``.ci/slurm-up`` sets up such a cluster on one machine.
@@ -49,7 +50,7 @@ class SlurmLauncher(_SubmititSlurmLauncher):
         sig = submitit.JobEnvironment()._usr_sig()
         signal.signal(sig, lambda signum, frame: print(
             f"sandsim: {signal.Signals(signum).name}: the time limit is near; the run goes on until SLURM "
-            "stops it (an unstopped episode has no checkpoint to requeue from)", file=sys.stderr, flush=True))
+            "stops it (an episode has no checkpoint to requeue from)", file=sys.stderr, flush=True))
         return super().__call__(*args, **kwargs)
 
     def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:

@@ -164,9 +164,9 @@ def test_gather_targets_differ_by_seed_and_agree_across_planners_and_inits():
 
 def test_unknown_preset_lists_the_presets():
     r = _cli("-m", "+experiment=tabel1", *BASE)
-    assert r.returncode != 0
+    assert r.returncode == 2
     text = r.stdout + r.stderr
-    assert "experiment/tabel1" in text
+    assert "'experiment' has no option 'tabel1'" in text
     for name in ("letters", "smoke", "table1", "table2"):
         assert name in text
 
@@ -210,19 +210,32 @@ def test_failed_job_in_a_multirun_leaves_failed_json(tmp_path):
 
 # -- launchers and kill-and-resume ----------------------------------------------------------------
 
+def _submitit_logs(sweep: Path) -> str:
+    """Every file submitit left (name, size, the logs' last lines): what a failure needs to be understood."""
+    out = []
+    for f in sorted((sweep / ".submitit").rglob("*")):
+        if f.is_file():
+            out.append(f"{f.relative_to(sweep)} ({f.stat().st_size} B)")
+            if f.suffix in (".out", ".err"):
+                out += ["    " + ln for ln in f.read_text(errors="replace").splitlines()[-15:]]
+    return "\n".join(out) or "(no submitit files)"
+
+
 def test_submitit_local_multirun(tmp_path):
-    """The SLURM path (submitit) run locally. One job: with two concurrent submitit_local jobs, the
-    second job's controller process twice died at start-up without a line of output during full-suite
-    runs on the loaded 2-core machine (submitit 1.5.4; not understood, not seen when run alone)."""
+    """The SLURM path (submitit) run locally, two jobs at once (the grid of the smoke preset with one
+    planner). Twice in December, in full-suite runs on the loaded 2-core machine, the second job's
+    controller died at start-up without output; not reproduced since in 70 such grids (140 jobs) run
+    alone, beside each other and beside the suite's process-heavy tests (see the README). If it
+    happens again, the assertion message holds submitit's files and logs."""
     sweep = tmp_path / "grid"
-    r = _cli("-m", "+experiment=smoke", "planner=max_ot", "seed=1", "sweeps=1", "rerun.enabled=false",
+    r = _cli("-m", "+experiment=smoke", "planner=max_ot", "sweeps=1", "rerun.enabled=false",
              "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=5", f"hydra.sweep.dir={sweep}",
              *BASE, timeout=180)
-    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.returncode == 0, r.stdout + r.stderr + "\n" + _submitit_logs(sweep)
     summaries = sorted(sweep.glob("*/summary.json"))
-    assert len(summaries) == 1
-    assert json.loads(summaries[0].read_text())["seed"] == 1
-    assert list(sweep.glob(".submitit/*/*_result.pkl")), "the job did not run through submitit"
+    assert len(summaries) == 2, _submitit_logs(sweep)
+    assert {json.loads(p.read_text())["seed"] for p in summaries} == {0, 1}
+    assert len(list(sweep.glob(".submitit/*/*_result.pkl"))) == 2, "the jobs did not run through submitit"
 
 
 def _check_run_files(run_dir: Path, sweeps: int) -> None:
@@ -356,3 +369,68 @@ def test_taichi_first_launch_glitch_is_retried_once(monkeypatch, tmp_path, failu
     with pytest.raises(RuntimeError):
         orchestration.run_job(cfg, tmp_path / "single", multirun=False)
     assert len(calls) == 1
+
+
+def test_job_stopped_by_submitit_is_unfinished_not_failed(monkeypatch, tmp_path):
+    """submitit's time-limit handler raises UncompletedJobError inside the job: the run stays
+    unfinished (metrics so far, no failed.json) instead of being recorded as a failure."""
+    from submitit.core.utils import UncompletedJobError
+
+    from sandsim import episode, orchestration
+
+    def stopped(cfg, out):
+        (Path(out) / "metrics.csv").parent.mkdir(parents=True, exist_ok=True)
+        (Path(out) / "metrics.csv").write_text("step,emd_mm,iou,plan_ms\n0,1.0,0.1,0.0\n")
+        raise UncompletedJobError("Job not requeued because: timed-out too many times.")
+
+    monkeypatch.setattr(episode, "run", stopped)
+    cfg = _compose(["+task=gather", "sweeps=1", "rerun.enabled=false", *BASE])
+    with pytest.raises(UncompletedJobError):
+        orchestration.run_job(cfg, tmp_path / "job", multirun=True)
+    assert not (tmp_path / "job" / "failed.json").exists()
+    assert orchestration.tally(tmp_path)["unfinished"] == ["job"]
+
+
+def test_slurm_launcher_counts_jobs_without_a_result_and_goes_on(capsys):
+    """hydra/launcher=slurm collects every job: one SLURM cancelled (no result), one stopped inside
+    (a failed JobReturn) and one finished; the first two are reported, none ends the multirun."""
+    from hydra.core.utils import JobReturn, JobStatus
+    from submitit.core.utils import UncompletedJobError
+
+    from hydra_plugins.sandsim_launcher.slurm_launcher import SlurmLauncher
+
+    class FakeJob:
+        def __init__(self, job_id, state, outcome):
+            self.job_id, self.state, self._outcome = job_id, state, outcome
+
+        def results(self):
+            if isinstance(self._outcome, Exception):
+                raise self._outcome
+            return [self._outcome]
+
+    done = JobReturn(status=JobStatus.COMPLETED, _return_value=("finished", {}))
+    jobs = [FakeJob("7_0", "COMPLETED", done),
+            FakeJob("7_1", "CANCELLED by 0", UncompletedJobError("Job 7_1 (task: 0) has not produced any output")),
+            FakeJob("7_2", "FAILED", JobReturn(status=JobStatus.FAILED, _return_value=RuntimeError("stopped")))]
+    out = [SlurmLauncher._result(j, k, [f"seed={k}"]) for k, j in enumerate(jobs)]
+    assert out[0] is done
+    assert all(r.status == JobStatus.COMPLETED and r.return_value is None for r in out[1:])
+    err = capsys.readouterr().err
+    assert "job #1 (SLURM job 7_1, CANCELLED by 0) ended without a result" in err
+    assert "job #2 (SLURM job 7_2, FAILED) ended without a result" in err and "RuntimeError: stopped" in err
+
+
+def test_tally_lists_unfinished_runs_and_sets_the_exit_status(tmp_path, capsys):
+    from sandsim.orchestration import MultirunTally
+
+    (tmp_path / "0_done").mkdir()
+    (tmp_path / "0_done" / "summary.json").write_text("{}")
+    (tmp_path / "1_cut" / ".hydra").mkdir(parents=True)
+    cfg = OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}}})
+    with pytest.raises(SystemExit) as stop:
+        MultirunTally().on_multirun_end(cfg)
+    assert stop.value.code == 1
+    out = capsys.readouterr().out
+    assert "1 finished, 0 failed, 1 unfinished" in out and "unfinished: 1_cut" in out
+    (tmp_path / "1_cut" / "summary.json").write_text("{}")
+    MultirunTally().on_multirun_end(cfg)  # everything finished: no exit

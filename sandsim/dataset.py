@@ -206,9 +206,9 @@ def main(cfg: DictConfig) -> None:
 
 def check_or_exit(argv: list[str]) -> None:
     """The CLI's check for mistyped keys (:mod:`sandsim.cli_checks`), knowing the dataset's own keys."""
-    from sandsim.cli_checks import unknown_key_message
+    from sandsim.cli_checks import config_error_message
 
-    msg = unknown_key_message([a for a in argv if a.split("=", 1)[0].lstrip("+~") not in DATASET_KEYS])
+    msg = config_error_message([a for a in argv if a.split("=", 1)[0].lstrip("+~") not in DATASET_KEYS])
     if msg:
         print(f"sandsim.dataset: error: {msg} The dataset's own keys: {', '.join(DATASET_KEYS)}.", file=sys.stderr)
         sys.exit(2)

@@ -162,10 +162,10 @@ def compose_config(overrides=()) -> DictConfig:
 
 
 def _compose_message(overrides: list[str], exc: Exception) -> str:
-    from sandsim.cli_checks import unknown_key_message
+    from sandsim.cli_checks import config_error_message
 
     try:
-        msg = unknown_key_message(overrides)
+        msg = config_error_message(overrides)
     except Exception:  # noqa: BLE001 - a message helper must not mask the real error
         msg = None
     if msg:

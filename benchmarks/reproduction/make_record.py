@@ -100,7 +100,7 @@ def _fmt(x: float) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{x:.1f}"
 
 
-def build(study: Path, record: Path) -> str:
+def build(study: Path, record: Path, machine_note: str = "") -> str:
     record.mkdir(parents=True, exist_ok=True)
     rows, sections, verdicts, walls, causes = [], [], [], {}, []
     times = _times(study)
@@ -194,7 +194,8 @@ def build(study: Path, record: Path) -> str:
         "letters), the shipped defaults.",
         "",
         f"* Commit of the study: `{commit}`; machine: {os.cpu_count()} cores, "
-        f"{platform.machine()}, {platform.python_version()} (Python), no GPU; two one-thread jobs at a time.",
+        f"{platform.machine()}, {platform.python_version()} (Python), no GPU; two one-thread jobs at a time."
+        + (f" {machine_note}" if machine_note else ""),
         f"* Episodes finished: {len(all_walls)}; wall time, summed over the presets: {total / 60:.0f} min; "
         f"per episode (each while another ran beside it) median {np.median(all_walls) if all_walls else float('nan'):.1f} s.",
         "",
@@ -255,13 +256,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("study", nargs="?", default="outputs/reproduction", help="the folder run_study.sh wrote")
     ap.add_argument("--record", default=str(ROOT / "benchmarks" / "reproduction"), help="where to write")
+    ap.add_argument("--machine-note", default="", help="a sentence on the machine's load during the study")
     args = ap.parse_args(argv)
     study = Path(args.study)
     if not study.is_dir():
         print(f"make_record: error: no study folder {study} (run benchmarks/reproduction/run_study.sh first)",
               file=sys.stderr)
         return 2
-    build(study, Path(args.record))
+    build(study, Path(args.record), args.machine_note)
     print(f"wrote {args.record}/README.md and runs.csv")
     return 0
 

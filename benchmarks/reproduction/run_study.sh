@@ -18,9 +18,9 @@ if [ -f "$OUT/commit" ] && [ "$(cat "$OUT/commit")" != "$commit" ]; then
 fi
 [ -f "$OUT/commit" ] || echo "$commit" > "$OUT/commit"
 for preset in ${PRESETS:-table1 letters table2 materials}; do
-  echo "== $preset start $(date -u +%FT%TZ)" | tee -a "$OUT/study.log"
+  echo "== $preset start $(date -u +%FT%TZ) load $(cut -d' ' -f1-3 /proc/loadavg)" | tee -a "$OUT/study.log"
   "$PY" -m sandsim -m "+experiment=$preset" backend=sim hydra/launcher=joblib hydra.launcher.n_jobs=2 \
       progress=false rerun.enabled=false "hydra.sweep.dir=$OUT/$preset" 2>&1 | tee -a "$OUT/$preset.log" \
       | grep -E "multirun|error" || true
-  echo "== $preset end $(date -u +%FT%TZ)" | tee -a "$OUT/study.log"
+  echo "== $preset end $(date -u +%FT%TZ) load $(cut -d' ' -f1-3 /proc/loadavg)" | tee -a "$OUT/study.log"
 done

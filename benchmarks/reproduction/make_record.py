@@ -231,10 +231,12 @@ def build(study: Path, record: Path, machine_note: str = "") -> str:
         "",
         "Per row, medians over the runs: the final EMD; the EMD once the material of cells holding under "
         "1 mm (a few loose grains: one 2.5 mm-radius grain in a 2 cm cell is 0.16 mm) is removed; the "
-        "*repose floor*, the lowest EMD to the target of a slope-limited pile (flat top, flanks at the "
-        "material's measured angle of repose, footprint grown from the target's) holding the same volume, "
-        "which no planner can beat because the flat-topped, vertical-sided targets cannot stand; the "
-        "fraction of the final material outside the target and in loose grains.",
+        "*repose floor*, the lowest EMD to the target among slope-limited piles of one family (flat top, "
+        "flanks at the material's measured angle of repose, footprint grown from the target's) holding "
+        "the same volume: an estimate of what the material's slope alone costs, since the flat-topped, "
+        "vertical-sided targets cannot stand (an upper bound on the true floor: another pile shape can "
+        "do better, as OURS's letter T without its loose grains does); the fraction of the final "
+        "material outside the target and in loose grains.",
         "",
         *causes,
         "",

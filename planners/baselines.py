@@ -22,7 +22,7 @@ class MaxOTPlanner(Planner):
 
     name = "max_ot"
 
-    def __init__(self, solver: str = "pot", **kw):
+    def __init__(self, solver: str = "auto", **kw):
         super().__init__(**kw)
         self.solver = solver
         check_solver(solver)

@@ -66,7 +66,7 @@ class LookaheadPlanner(Planner):
                  margin_mm="auto", adaptive: bool = True, memory: int = 20, prior: dict | None = None,
                  alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = 0.03, ot_mode: str = "excess",
-                 back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32), solver: str = "pot", **kw):
+                 back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32), solver: str = "auto", **kw):
         super().__init__(**kw)
         for key, value, low in (("n_candidates", n_candidates, 1), ("n_excess_candidates", n_excess_candidates, 0),
                                 ("beam", beam, 1), ("memory", memory, 1)):

@@ -7,9 +7,20 @@ The transport map ``T*`` solves the LP (eq. 2)::
 with the Euclidean ground cost ``c_ij = ||X_S,i - X_T,j||`` in metres, so ``OT = W1`` (eq. 4, p = 1),
 the earth mover's distance. Only cells holding mass take part (``N_S`` sources, ``N_T`` targets).
 
-Solvers: ``"pot"`` (POT's network simplex ``ot.emd``, default, exact vertex with at most
+Exact solvers (``SOLVERS``): ``"pot"`` (POT's network simplex ``ot.emd``, exact vertex with at most
 ``N_S + N_T - 1`` non-zeros), ``"highs"`` (scipy's HiGHS LP) and ``"clarabel"`` (interior point;
 its plan is not a vertex and is thresholded at ``clarabel_threshold`` of the largest entry).
+
+Fast solvers for large maps: ``"stencil"`` (16 neighbours) and ``"stencil32"`` solve the uncapacitated
+min-cost flow from the excess map ``max(h~S - h~T, 0)`` to the lack map ``max(h~T - h~S, 0)`` on the
+grid graph whose arcs join each cell to its stencil neighbours (primitive steps ``(dx, dy)`` with
+``max(|dx|, |dy|) <= 2`` or ``3``) at cost ``||(dx, dy)|| * resolution``, with OR-tools'
+``SimpleMinCostFlow``, and decompose the flow into source-to-target paths; each path becomes one plan
+entry ``(X_S,i, X_T,j, mass)``. The flow's cost is an upper bound on W1 at most 2.68 % (16) or
+1.29 % (32 neighbours) above it (Bassetti, Gualandi and Veneroni, SIAM J. Optim. 30(3), 2020), and
+the plan's cost ``sum T_ij c_ij`` (straight lines instead of stencil paths) lies between W1 and it.
+``"auto"`` (the planners' default) is ``"pot"`` on grids of at most ``AUTO_STENCIL_ABOVE_CELLS``
+(2500, 50 x 50) cells and ``"stencil"`` above.
 
 ``mode="excess"`` solves the same W1 cost between ``max(h~S - h~T, 0)`` and ``max(h~T - h~S, 0)``
 (for a metric cost the mass both maps share need not move), a smaller problem with a different,
@@ -25,9 +36,12 @@ import scipy.sparse as sp
 
 from planners.heightmap import EmptyHeightMapError, HeightMap
 
-__all__ = ["TransportPlan", "transport_plan", "emd_m", "SOLVERS"]
+__all__ = ["TransportPlan", "transport_plan", "emd_m", "SOLVERS", "CHOICES", "STENCIL_WORST_CASE_ERROR",
+           "AUTO_STENCIL_ABOVE_CELLS", "resolve_solver"]
 
-SOLVERS = ("pot", "highs", "clarabel")
+SOLVERS = ("pot", "highs", "clarabel")  # exact
+STENCIL_SOLVERS = {"stencil": 16, "stencil32": 32}
+CHOICES = SOLVERS + tuple(STENCIL_SOLVERS) + ("auto",)
 MODES = ("full", "excess")
 
 
@@ -41,7 +55,7 @@ class TransportPlan:
         mass: ``(E,)`` transported normalised mass ``T_ij > 0`` (sums to 1 in ``mode="full"``).
         src_xy_m, tgt_xy_m: ``(E, 2)`` cell centres ``X_S,i`` and ``X_T,j``, metres.
         cost_m: the optimal cost ``sum T_ij c_ij`` = W1 in metres.
-        solver: which solver produced it.
+        solver: which solver produced it (``"auto"`` resolved).
     """
 
     src: np.ndarray
@@ -69,8 +83,8 @@ class TransportPlan:
 
 def check_solver(solver: str, mode: str = "full") -> None:
     """Raise ``ValueError`` naming the valid choices for an unknown solver or mode."""
-    if solver not in SOLVERS:
-        raise ValueError(f"unknown OT solver {solver!r}; valid: {', '.join(SOLVERS)}")
+    if solver not in CHOICES:
+        raise ValueError(f"unknown OT solver {solver!r}; valid: {', '.join(CHOICES)}")
     if mode not in MODES:
         raise ValueError(f"unknown OT mode {mode!r}; valid: {', '.join(MODES)}")
 
@@ -95,7 +109,9 @@ def transport_plan(
     clarabel_threshold: float = 1e-7,
     num_iter_max: int = 1_000_000,
 ) -> TransportPlan:
-    """The exact optimal transport map between the normalised ``source`` and ``target`` maps.
+    """The optimal transport map between the normalised ``source`` and ``target`` maps: exact for
+    the solvers in ``SOLVERS``, within the stencil's bound for ``"stencil"`` and ``"stencil32"``
+    (``"auto"``: see the module docstring).
 
     Raises :class:`~planners.heightmap.EmptyHeightMapError` if either map holds no material, and
     ``ValueError`` for an unknown ``solver`` or ``mode``.
@@ -110,14 +126,16 @@ def transport_plan(
         b_full = target.normalised()
     except EmptyHeightMapError as exc:
         raise EmptyHeightMapError(f"target height map: {exc}") from None
+    solver = resolve_solver(solver, source.grid.n_cells)
+    xy = source.centres_m()
+    if solver in STENCIL_SOLVERS:
+        return _stencil_plan(a_full, b_full, source, xy, solver, mode)
     if mode == "excess":
         a_full, b_full = np.maximum(a_full - b_full, 0.0), np.maximum(b_full - a_full, 0.0)
-    xy = source.centres_m()
     si = np.flatnonzero(a_full > 0)
     ti = np.flatnonzero(b_full > 0)
     if si.size == 0 or ti.size == 0:  # identical maps in excess mode: nothing to move
-        empty = np.zeros(0, dtype=int)
-        return TransportPlan(empty, empty, np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), 0.0, solver)
+        return _empty_plan(solver)
     a = a_full[si]
     b = b_full[ti]
     # Rebalance rounding so both marginals sum to exactly the same total (needed by ot.emd).
@@ -133,6 +151,30 @@ def transport_plan(
     src = si[plan_rows]
     tgt = ti[plan_cols]
     return TransportPlan(src, tgt, plan_mass, xy[src], xy[tgt], total_cost, solver)
+
+
+def _empty_plan(solver: str) -> TransportPlan:
+    empty = np.zeros(0, dtype=int)
+    return TransportPlan(empty, empty, np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), 0.0, solver)
+
+
+def _stencil_plan(a_full, b_full, source: HeightMap, xy, solver: str, mode: str) -> TransportPlan:
+    excess, lack = np.maximum(a_full - b_full, 0.0), np.maximum(b_full - a_full, 0.0)
+    if excess.sum() > 0 and lack.sum() > 0:
+        src, tgt, mass = _solve_stencil(excess, lack, source.grid.shape, STENCIL_SOLVERS[solver])
+    else:
+        src = tgt = np.zeros(0, dtype=np.int64)
+        mass = np.zeros(0)
+    if mode == "full":  # the shared mass stays where it is: zero-length edges, as the exact solvers give
+        stay = np.flatnonzero(np.minimum(a_full, b_full) > 0)
+        src, tgt = np.concatenate([stay, src]), np.concatenate([stay, tgt])
+        mass = np.concatenate([np.minimum(a_full, b_full)[stay], mass])
+    if src.size == 0:
+        return _empty_plan(solver)
+    order = np.lexsort((tgt, src))  # edges by (source, target) cell, the exact solvers' order
+    src, tgt, mass = src[order], tgt[order], mass[order]
+    cost = float(np.sum(mass * np.linalg.norm(xy[tgt] - xy[src], axis=1)))
+    return TransportPlan(src, tgt, mass, xy[src], xy[tgt], cost, solver)
 
 
 def _solve_pot(a, b, cost, num_iter_max):
@@ -191,5 +233,167 @@ def _solve_lp_clarabel(a, b, cost, threshold):
 
 
 def emd_m(source: HeightMap, target: HeightMap, solver: str = "pot") -> float:
-    """The earth mover's distance W1 between the normalised maps (eq. 4, p = 1), metres."""
+    """The earth mover's distance W1 between the normalised maps (eq. 4, p = 1), metres (exact with
+    the default ``"pot"``; an upper bound within the stencil's bound for the stencil solvers)."""
     return transport_plan(source, target, solver=solver, mode="excess").cost_m
+
+
+# --- the fast W1 solver: min-cost flow on the grid graph with a neighbour stencil -----------------
+
+#: Published worst-case relative error (upper bound minus W1, over W1) of a flow restricted to the
+#: primitive directions with ``max(|dx|, |dy|) <= L`` (Bassetti, Gualandi and Veneroni, "On the
+#: computation of Kantorovich-Wasserstein distances between two-dimensional histograms by
+#: uncapacitated minimum cost flows", SIAM J. Optim. 30(3), 2020, Table 1).
+STENCIL_WORST_CASE_ERROR = {16: 0.0268, 32: 0.0129}
+_STENCIL_L = {16: 2, 32: 3}
+#: ``solver="auto"`` uses POT's exact ``ot.emd`` on grids of at most this many cells and the
+#: 16-neighbour stencil above: at 50 x 50 both took 0.14-0.20 s on the excess maps (POT 0.63 s on the
+#: full maps), at 40 x 40 POT was faster or equal (benchmarks/RESULTS.md, "Fast W1 solver").
+AUTO_STENCIL_ABOVE_CELLS = 2500
+_SUPPLY_UNITS = 1_000_000    # integer mass units of the moved mass (OR-tools needs integers)
+_COST_UNITS = 1_000          # integer cost units per cell length
+
+
+def resolve_solver(solver: str, n_cells: int) -> str:
+    """The solver that ``solver`` stands for on a grid of ``n_cells`` cells (``"auto"`` resolved)."""
+    if solver == "auto":
+        return "stencil" if n_cells > AUTO_STENCIL_ABOVE_CELLS else "pot"
+    return solver
+
+
+def stencil_vectors(neighbours: int = 16) -> np.ndarray:
+    """The stencil's ``(K, 2)`` integer steps: all ``(dx, dy) != 0`` with ``gcd(|dx|, |dy|) = 1`` and
+    ``max(|dx|, |dy|) <= L`` (``L = 2``: 16 steps, ``L = 3``: 32)."""
+    from math import gcd
+
+    if neighbours not in _STENCIL_L:
+        raise ValueError(f"stencil neighbours must be one of {sorted(_STENCIL_L)}, got {neighbours!r}")
+    L = _STENCIL_L[neighbours]
+    return np.array([(dx, dy) for dx in range(-L, L + 1) for dy in range(-L, L + 1)
+                     if (dx or dy) and gcd(abs(dx), abs(dy)) == 1], dtype=np.int64)
+
+
+def _grid_arcs(shape: tuple[int, int], neighbours: int):
+    """Arcs ``(tails, heads, length in cells)`` of the stencil graph on a C-ordered ``shape`` grid."""
+    nx, ny = shape
+    ii, jj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    tails, heads, lengths = [], [], []
+    for dx, dy in stencil_vectors(neighbours):
+        i2, j2 = ii + dx, jj + dy
+        ok = (i2 >= 0) & (i2 < nx) & (j2 >= 0) & (j2 < ny)
+        tails.append((ii * ny + jj)[ok])
+        heads.append((i2 * ny + j2)[ok])
+        lengths.append(np.full(int(ok.sum()), np.hypot(dx, dy)))
+    return np.concatenate(tails), np.concatenate(heads), np.concatenate(lengths)
+
+
+def _integer_masses(x: np.ndarray, units: int) -> np.ndarray:
+    """``x`` (non-negative, positive sum) as integers summing to ``units`` (largest remainders)."""
+    y = x * (units / x.sum())
+    out = np.floor(y).astype(np.int64)
+    short = units - int(out.sum())
+    if short > 0:
+        out[np.argsort(out - y, kind="stable")[:short]] += 1
+    return out
+
+
+def stencil_flow(excess: np.ndarray, lack: np.ndarray, shape: tuple[int, int], neighbours: int = 16):
+    """Min-cost flow from ``excess`` to ``lack`` (flat C-order ``(n_cells,)`` masses of equal sum)
+    along the stencil graph's arcs, with OR-tools' ``SimpleMinCostFlow`` (cost scaling).
+
+    Returns ``(tails, heads, flow_units, supply_units, demand_units)``: the arcs carrying flow (cell
+    indices) with their integer flows, and the integer masses ``excess`` and ``lack`` were rounded to
+    (``_SUPPLY_UNITS`` in all; a unit is ``excess.sum() / _SUPPLY_UNITS``). Arc costs are the steps'
+    lengths rounded to ``1 / _COST_UNITS`` of a cell."""
+    from ortools.graph.python import min_cost_flow
+
+    supply = _integer_masses(excess, _SUPPLY_UNITS)
+    demand = _integer_masses(lack, _SUPPLY_UNITS)
+    tails, heads, lengths = _grid_arcs(shape, neighbours)
+    mcf = min_cost_flow.SimpleMinCostFlow()
+    arcs = mcf.add_arcs_with_capacity_and_unit_cost(
+        tails.astype(np.int32), heads.astype(np.int32), np.full(tails.size, _SUPPLY_UNITS, dtype=np.int64),
+        np.round(lengths * _COST_UNITS).astype(np.int64))
+    mcf.set_nodes_supplies(np.arange(excess.size, dtype=np.int32), supply - demand)
+    status = mcf.solve()
+    if status != mcf.OPTIMAL:
+        raise RuntimeError(f"OR-tools min-cost flow failed on the stencil graph: {status}")
+    flows = mcf.flows(arcs)
+    used = flows > 0
+    return tails[used], heads[used], flows[used], supply, demand
+
+
+def decompose_paths(tails, heads, flows, supply, demand):
+    """Decompose an acyclic integer flow into source-to-sink paths: ``(src, tgt, units)``.
+
+    Cells are visited in topological order of the flow's arcs; at each cell the arriving parcels
+    (labelled by the source cell they left) and the cell's own supply are split, first in first out,
+    over its own demand and its outgoing arcs, so every parcel that ends at a demand is one path. The
+    result's row sums equal ``supply`` and its column sums ``demand`` exactly (integers). An optimal
+    flow with positive arc costs has no cycles; a cycle (never seen) raises ``RuntimeError``."""
+    n = supply.size
+    order = np.argsort(tails, kind="stable")
+    t_sorted, h_sorted, f_sorted = tails[order], heads[order], flows[order]
+    start = np.searchsorted(t_sorted, np.arange(n + 1))
+    indeg = np.bincount(heads, minlength=n)
+    h_list, f_list = h_sorted.tolist(), f_sorted.tolist()
+    start_l = start.tolist()
+    indeg_l = indeg.tolist()
+    sup_l, dem_l = supply.tolist(), demand.tolist()
+    active = np.flatnonzero((supply > 0) | (demand > 0) | (indeg > 0) | (np.diff(start) > 0))
+    inbox: dict[int, list] = {}
+    stack = [int(u) for u in active if indeg_l[u] == 0]
+    out_src, out_tgt, out_units = [], [], []
+    visited = 0
+    while stack:
+        u = stack.pop()
+        visited += 1
+        parcels = inbox.pop(u, [])
+        if sup_l[u] > 0:
+            parcels.append([u, sup_l[u]])
+        k = 0  # FIFO over parcels: give each outlet (own demand, then arcs) its units
+        outlets = [(-1, dem_l[u])] if dem_l[u] > 0 else []
+        outlets += [(h_list[e], f_list[e]) for e in range(start_l[u], start_l[u + 1])]
+        for head, need in outlets:
+            dest = None if head < 0 else inbox.setdefault(head, [])
+            while need > 0:
+                src, have = parcels[k]
+                take = have if have <= need else need
+                if dest is None:
+                    out_src.append(src)
+                    out_tgt.append(u)
+                    out_units.append(take)
+                else:
+                    dest.append([src, take])
+                need -= take
+                if take == have:
+                    k += 1
+                else:
+                    parcels[k][1] = have - take
+            if head >= 0:
+                indeg_l[head] -= 1
+                if indeg_l[head] == 0:
+                    stack.append(head)
+    if visited != active.size:
+        raise RuntimeError("the stencil flow has a cycle: it cannot be decomposed into paths")
+    src = np.asarray(out_src, dtype=np.int64)
+    tgt = np.asarray(out_tgt, dtype=np.int64)
+    units = np.asarray(out_units, dtype=np.int64)
+    # Parcels of one source cell may reach one target cell along several paths: merge them.
+    key = src * n + tgt
+    uniq, inv = np.unique(key, return_inverse=True)
+    return uniq // n, uniq % n, np.bincount(inv, weights=units).astype(np.int64)
+
+
+def _solve_stencil(excess: np.ndarray, lack: np.ndarray, shape, neighbours: int):
+    """Plan ``(src, tgt, mass)`` (cell indices, normalised mass) moving ``excess`` onto ``lack``.
+
+    Each source cell's masses are rescaled from integer units back to exactly ``excess`` at that cell,
+    so the plan's row sums equal ``excess`` and its column sums equal ``lack`` to within one unit
+    (``excess.sum() / _SUPPLY_UNITS``) per cell."""
+    tails, heads, flows, supply, demand = stencil_flow(excess, lack, shape, neighbours)
+    src, tgt, units = decompose_paths(tails, heads, flows, supply, demand)
+    keep = supply[src] > 0
+    src, tgt, units = src[keep], tgt[keep], units[keep]
+    mass = units * (excess[src] / supply[src])
+    return src, tgt, mass

@@ -73,7 +73,7 @@ class OursPlanner(Planner):
     name = "ours"
 
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
-                 delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = "pot",
+                 delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = "auto",
                  ot_mode: str = "full", back_offsets_m=(0.0,), **kw):
         super().__init__(**kw)
         if alpha_plus < 0 or alpha_minus < 0:

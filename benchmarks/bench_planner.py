@@ -1,4 +1,15 @@
-"""Time one OURS planning step next to POT's bare exact OT solve on the same maps (issue 2).
+"""Time the W1 solvers and one OURS planning step on grids of 25 to 200 cells a side (issues 2, 13).
+
+``--table solvers`` (default, issue 13): for each size (``--sizes``, default 25 50 100 200 cells over
+the 0.5 m workspace) and two map pairs (seeded random maps with 30 % empty cells, and a blob1 start
+against a level target, i.e. the same volume spread evenly over the workspace), it times the
+planners' default solver (``solver="auto"``: POT up to 2500 cells, the 16-neighbour stencil above),
+the stencil solvers, POT's exact ``ot.emd`` where it finishes (``--pot-max-cells``, default 100 x 100;
+one run at 100 x 100, skipped at 200 x 200) and one OURS step with ``conf/planner/ours.yaml``'s
+settings, all through :func:`planners.ot.transport_plan` on the excess/lack maps (what OURS solves),
+and reports each plan's cost against POT's exact W1.
+
+``--table ours`` (issue 2):
 
 For each grid size (25x25 and 50x50 cells over the 0.5 m workspace, i.e. 2 cm and 1 cm cells) and
 each map pair (a seeded blob1 start against a gather target, a uniform start against a letter E
@@ -14,7 +25,8 @@ holds one volume), it reports the median wall time over ``--repeats`` runs of
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_planner.py [--repeats 15] [--set back_offsets_m=0,0.04]
+    .venv/bin/python benchmarks/bench_planner.py [--sizes 25 50 100 200] [--repeats 3]
+    .venv/bin/python benchmarks/bench_planner.py --table ours --sizes 25 50 [--repeats 15] [--set back_offsets_m=0,0.04]
 
 The machine is shared: the callables are timed in turn (interleaved) so load hits them alike, both
 wall-clock and CPU (thread) time are reported, and ``uptime`` is printed before and after.
@@ -115,16 +127,95 @@ def uptime() -> str:
         return "uptime unavailable"
 
 
+SHIPPED_OURS = dict(delta_min_m=0.03, ot_mode="excess", back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32))
+
+
+def solver_maps(n_cells: int, seed: int = 0):
+    """The issue-13 pairs on an ``n_cells x n_cells`` grid over the 0.5 m workspace: random maps with
+    30 % empty cells, and blob1 against a level target holding the same volume."""
+    from sandsim.inits import InitialDistribution
+
+    out = {"random, 30% empty": maps_random(n_cells, seed)}
+    grid = Grid.for_workspace((0.5, 0.5), 0.5 / n_cells)
+    cur = InitialDistribution(name="blob1", seed=seed, workspace_m=grid.extent_m).heightmap(grid, 1e-3)
+    out["blob1 -> level"] = (cur, HeightMap(np.full(grid.shape, cur.volume_m3 / (0.5 * 0.5)), grid))
+    return out
+
+
+def maps_random(n_cells: int, seed: int = 0):
+    grid = Grid.for_workspace((0.5, 0.5), 0.5 / n_cells)
+    rng = np.random.default_rng([seed, 30])
+    pair = []
+    for _ in range(2):
+        h = rng.random(grid.shape) * (rng.random(grid.shape) >= 0.3)
+        pair.append(HeightMap(h * (1e-3 / (h.sum() * grid.cell_area_m2)), grid))
+    return tuple(pair)
+
+
+def timed(fn, repeats: int):
+    """``(median wall s, min wall s, last result)`` of ``repeats`` calls."""
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), float(np.min(times)), out
+
+
+def solver_table(sizes, repeats: int, pot_max_cells: int, extra: dict) -> None:
+    from planners.ot import resolve_solver, transport_plan
+
+    warm = maps_random(10)
+    for s in ("pot", "stencil"):  # imports (POT, OR-tools) out of the timings
+        transport_plan(*warm, s, "excess")
+    print("| grid | maps | what | median wall s | min wall s | plan cost mm | vs exact W1 | ot.emd / this | "
+          "this / default solve |\n|---|---|---|---|---|---|---|---|---|", flush=True)
+    for n in sizes:
+        for name, (cur, tgt) in solver_maps(n).items():
+            rows = {}
+            reps = repeats if n <= 50 else 1
+            if n * n <= pot_max_cells:
+                rows["POT ot.emd (exact)"] = timed(lambda: transport_plan(cur, tgt, "pot", "excess"), reps)
+            auto = resolve_solver("auto", n * n)
+            rows[f"default (auto = {auto})"] = timed(lambda: transport_plan(cur, tgt, "auto", "excess"), repeats)
+            for s in ("stencil", "stencil32"):
+                if s != auto and (s == "stencil" or n <= 100):
+                    rows[s] = timed(lambda s=s: transport_plan(cur, tgt, s, "excess"), repeats if n <= 100 else 1)
+            planners = {"OURS step (conf/planner/ours.yaml)": OursPlanner(**SHIPPED_OURS)}
+            for label, kw in extra.items():
+                planners[label] = OursPlanner(**kw)
+            for label, pl in planners.items():
+                rows[label] = timed(lambda pl=pl: pl(cur, tgt, np.random.default_rng(0)), repeats if n <= 100 else 1)
+            exact = rows.get("POT ot.emd (exact)")
+            default = rows[f"default (auto = {auto})"][0]
+            for what, (med, mn, res) in rows.items():
+                cost = getattr(res, "cost_m", None)
+                rel = f"{100 * (cost / exact[2].cost_m - 1):+.3f} %" if cost is not None and exact else "-"
+                speed = f"{exact[0] / med:.1f}" if exact and not what.startswith("POT") else "-"
+                cost_s = f"{1000 * cost:.4f}" if cost is not None else "-"
+                print(f"| {n}x{n} | {name} | {what} | {med:.3f} | {mn:.3f} | {cost_s} | {rel} | {speed} | "
+                      f"{med / default:.2f} |", flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--repeats", type=int, default=15)
-    ap.add_argument("--sizes", type=int, nargs="*", default=[25, 50])
+    ap.add_argument("--table", choices=("solvers", "ours"), default="solvers")
+    ap.add_argument("--repeats", type=int, default=None, help="solvers: 3, ours: 15")
+    ap.add_argument("--sizes", type=int, nargs="*", default=None, help="solvers: 25 50 100 200, ours: 25 50")
+    ap.add_argument("--pot-max-cells", type=int, default=100 * 100, help="solvers: largest grid POT runs on")
     ap.add_argument("--set", nargs="*", default=[], help="OursPlanner options for an extra row")
     args = ap.parse_args(argv)
     configs = {"OURS step (paper defaults)": {}}
     if args.set:
         configs[f"OURS step ({' '.join(args.set)})"] = parse_set(args.set)
     print(f"# machine: {platform.machine()}, {os.cpu_count()} cores; before: {uptime()}")
+    if args.table == "solvers":
+        extra = {k: {**SHIPPED_OURS, **v} for k, v in configs.items() if v}
+        solver_table(args.sizes or [25, 50, 100, 200], args.repeats or 3, args.pot_max_cells, extra)
+        print(f"# after: {uptime()}")
+        return 0
+    args.sizes = args.sizes or [25, 50]
+    args.repeats = args.repeats or 15
     print("| grid | maps | N_S x N_T | what | median wall ms | median CPU ms | min CPU ms | "
           "median CPU / ot.emd | min CPU / ot.emd |\n|---|---|---|---|---|---|---|---|---|")
     for n in args.sizes:

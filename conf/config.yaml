@@ -18,6 +18,7 @@ workspace:
 
 metrics:
   iou_threshold_m: 0.002 # a cell is occupied when its height exceeds this (see planners.metrics)
+  grade_tolerance_m: 0.01 # grading: the fraction of cells within this of the target height (metrics.csv within_tol)
 
 callbacks: {}            # loggers, each {_target_: ...}
 

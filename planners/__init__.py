@@ -9,7 +9,7 @@ Usable as a library without the simulator::
 from planners.base import NoReachableSweep, Planner, PlannerError, TargetReached
 from planners.baselines import DiffMapPlanner, MaxOTPlanner
 from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, Grid, HeightMap, Sweep
-from planners.metrics import DEFAULT_IOU_THRESHOLD_M, emd_mm, iou
+from planners.metrics import DEFAULT_GRADE_TOLERANCE_M, DEFAULT_IOU_THRESHOLD_M, emd_mm, grade_errors, iou
 from planners.ot import SOLVERS, TransportPlan, emd_m, transport_plan
 from planners.lookahead import LookaheadPlanner
 from planners.ours import OursPlanner, score_sweeps
@@ -19,7 +19,7 @@ from planners.sweep_model import SweepModel, SweepModelParams
 __all__ = [
     "Grid", "HeightMap", "Sweep", "EmptyHeightMapError", "DEFAULT_SPATULA_WIDTH_M",
     "TransportPlan", "transport_plan", "emd_m", "SOLVERS",
-    "emd_mm", "iou", "DEFAULT_IOU_THRESHOLD_M",
+    "emd_mm", "iou", "grade_errors", "DEFAULT_IOU_THRESHOLD_M", "DEFAULT_GRADE_TOLERANCE_M",
     "Planner", "PlannerError", "TargetReached", "NoReachableSweep", "OursPlanner", "MaxOTPlanner", "DiffMapPlanner",
     "score_sweeps", "push", "predicted_ends_m", "LookaheadPlanner", "SweepModel", "SweepModelParams",
 ]

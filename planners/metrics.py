@@ -6,6 +6,10 @@
 * ``iou``: intersection over union of the occupancy masks ``h > iou_threshold_m`` of the current and
   target maps. The default threshold, 2 mm, is about a quarter of a sand grain's diameter in the
   default scene: a cell counts as occupied once material lies in it, however thin.
+* ``grade_errors``: the grading metrics of earthworks (issue 13) over every cell of the map: RMS and
+  maximum absolute height error ``h - h_T`` in millimetres, and the fraction of cells within
+  ``tolerance_m`` of the target (default 1 cm). Heights, not normalised masses: a levelling target
+  holds the observed volume, so the errors are those a surveyor would measure.
 """
 
 from __future__ import annotations
@@ -15,9 +19,10 @@ import numpy as np
 from planners.heightmap import HeightMap
 from planners.ot import emd_m
 
-__all__ = ["emd_mm", "iou", "DEFAULT_IOU_THRESHOLD_M"]
+__all__ = ["emd_mm", "iou", "grade_errors", "DEFAULT_IOU_THRESHOLD_M", "DEFAULT_GRADE_TOLERANCE_M"]
 
 DEFAULT_IOU_THRESHOLD_M = 0.002
+DEFAULT_GRADE_TOLERANCE_M = 0.01
 
 
 def emd_mm(current: HeightMap, target: HeightMap, solver: str = "pot") -> float:
@@ -35,3 +40,16 @@ def iou(current: HeightMap, target: HeightMap, threshold_m: float = DEFAULT_IOU_
     b = target.heights_m > threshold_m
     union = np.count_nonzero(a | b)
     return 1.0 if union == 0 else float(np.count_nonzero(a & b) / union)
+
+
+def grade_errors(current: HeightMap, target: HeightMap,
+                 tolerance_m: float = DEFAULT_GRADE_TOLERANCE_M) -> dict[str, float]:
+    """``{"rms_mm", "max_abs_mm", "within_tol"}``: RMS and maximum of ``|h - h_T|`` over all cells
+    (millimetres) and the fraction of cells with ``|h - h_T| <= tolerance_m``."""
+    if not current.same_grid(target):
+        raise ValueError("grade_errors: height maps are on different grids")
+    if not tolerance_m > 0:
+        raise ValueError(f"grade tolerance_m must be positive metres, got {tolerance_m!r}")
+    err = np.abs(current.heights_m - target.heights_m)
+    return {"rms_mm": 1000.0 * float(np.sqrt(np.mean(err**2))), "max_abs_mm": 1000.0 * float(err.max()),
+            "within_tol": float(np.mean(err <= tolerance_m + 1e-12))}

@@ -3,8 +3,9 @@
 Data flows one way: observe the height map, plan a sweep, execute it, show the planner the maps
 before and after it (``Planner.observe``, for planners that adapt), log. Outputs in ``out_dir``:
 
-* ``metrics.csv``: ``step,emd_mm,iou,plan_ms``; row 0 is the initial state, then one row per sweep,
-  appended (and fsynced) as the run goes;
+* ``metrics.csv``: ``step,emd_mm,iou,plan_ms,rms_mm,max_abs_mm,within_tol``; row 0 is the initial
+  state, then one row per sweep, appended (and fsynced) as the run goes (the grading metrics:
+  :func:`planners.metrics.grade_errors` at ``metrics.grade_tolerance_m``);
 * ``steps.jsonl``: one JSON object per sweep (the sweep, the world's step info such as lost volume);
 * ``heightmaps.npz``: ``target``, ``initial``, ``final`` (metres), ``resolution_m``, ``origin_m``;
 * ``summary.json``: the run's configuration keys and results, written last and atomically, so its
@@ -28,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from planners.base import Planner, PlannerError, TargetReached
 from planners.heightmap import Grid, HeightMap, Sweep
-from planners.metrics import DEFAULT_IOU_THRESHOLD_M, emd_mm, iou
+from planners.metrics import DEFAULT_GRADE_TOLERANCE_M, DEFAULT_IOU_THRESHOLD_M, emd_mm, grade_errors, iou
 from sandsim.inits import InitialDistribution
 from sandsim.io import CsvAppender, atomic_save_npz, atomic_write_json
 from sandsim.tasks import Task
@@ -39,7 +40,7 @@ __all__ = ["Episode", "EpisodeCallback", "build", "run", "ConfigError", "METRICS
 
 log = logging.getLogger("sandsim")
 
-METRICS_HEADER = ["step", "emd_mm", "iou", "plan_ms"]
+METRICS_HEADER = ["step", "emd_mm", "iou", "plan_ms", "rms_mm", "max_abs_mm", "within_tol"]
 
 
 class ConfigError(ValueError):
@@ -72,6 +73,7 @@ class Episode:
     callbacks: list = field(default_factory=list)
     meta: dict = field(default_factory=dict)
     progress: bool = True
+    grade_tolerance_m: float = DEFAULT_GRADE_TOLERANCE_M
 
 
 def _instantiate(node, what: str, **kwargs):
@@ -154,6 +156,10 @@ def build(cfg: DictConfig) -> Episode:
                         "metrics.iou_threshold_m")
     if not threshold >= 0:
         raise ConfigError(f"metrics.iou_threshold_m={threshold} must be non-negative metres")
+    tolerance = _number(cfg.get("metrics", {}).get("grade_tolerance_m", DEFAULT_GRADE_TOLERANCE_M),
+                        "metrics.grade_tolerance_m")
+    if not (tolerance > 0 and np.isfinite(tolerance)):
+        raise ConfigError(f"metrics.grade_tolerance_m={tolerance} must be a positive height in metres")
     factory = _instantiate(cfg.backend, "backend", _partial_=True)
     try:
         world = factory(grid=grid, volume_m3=volume)
@@ -178,7 +184,7 @@ def build(cfg: DictConfig) -> Episode:
     if "material" in cfg and cfg.material is not None:
         meta["material"] = cfg.material.get("name")
     return Episode(world, planner, task, init, grid, sweeps, seed, threshold, callbacks, meta,
-                   bool(cfg.get("progress", True)))
+                   bool(cfg.get("progress", True)), tolerance)
 
 
 def _number(value, key: str) -> float:
@@ -251,10 +257,12 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
     with ep.world:
         initial, target = start_episode(ep, rng_target)
         e0, i0 = measure(initial, target, ep.iou_threshold_m)
-        summary.update(initial_emd_mm=e0, initial_iou=i0, iou_threshold_m=ep.iou_threshold_m)
+        g0 = grade_errors(initial, target, ep.grade_tolerance_m)
+        summary.update(initial_emd_mm=e0, initial_iou=i0, iou_threshold_m=ep.iou_threshold_m,
+                       **{f"initial_{k}": v for k, v in g0.items()}, grade_tolerance_m=ep.grade_tolerance_m)
         metrics = CsvAppender(out / "metrics.csv", METRICS_HEADER)
         steps_log = open(out / "steps.jsonl", "w", encoding="utf-8")
-        row = {"step": 0, "emd_mm": e0, "iou": i0, "plan_ms": 0.0}
+        row = {"step": 0, "emd_mm": e0, "iou": i0, "plan_ms": 0.0, **g0}
         metrics.append(row)
         for cb in ep.callbacks:
             cb.on_start(ep, initial, target)
@@ -282,7 +290,8 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
                 ep.planner.observe(before, sweep, current)   # planners that adapt to what they see
                 plan_ms += 1000.0 * (time.perf_counter() - t1)
                 e, i = measure(current, target, ep.iou_threshold_m)
-                row = {"step": step, "emd_mm": e, "iou": i, "plan_ms": plan_ms}
+                row = {"step": step, "emd_mm": e, "iou": i, "plan_ms": plan_ms,
+                       **grade_errors(current, target, ep.grade_tolerance_m)}
                 metrics.append(row)
                 steps_log.write(json.dumps({"step": step, "sweep": sweep.to_dict(),
                                             **{k: v for k, v in info.items() if _jsonable(v)}}) + "\n")
@@ -307,6 +316,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
             status=status, sweeps_done=done, final_emd_mm=final_emd, final_iou=final_iou,
             emd_ratio=final_emd / e0 if e0 > 0 else 0.0, lost_volume_m3=lost,
             wall_s=time.perf_counter() - t_start,
+            **{f"final_{k}": v for k, v in grade_errors(current, target, ep.grade_tolerance_m).items()},
         )
         if error:
             summary["error"] = error

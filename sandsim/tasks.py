@@ -7,8 +7,11 @@
 * ``letter``: a capital letter (``task.letter=E``, A-Z) drawn with a built-in bitmap font.
 * ``image``: a user's mask (``task.path=`` a PNG, or a ``.npy`` 2-D array); brighter/larger values
   mean more material, fitted into the workspace keeping its aspect ratio.
+* ``level``: levelling / grading (issue 13): a plane over ``task.region_m`` (default the whole
+  workspace) at the height that holds the observed volume, optionally inclined by ``task.slope_deg``
+  rising towards ``task.direction_deg``.
 
-The target is flat-topped where the shape is (equal height), zero elsewhere, and is scaled to the
+The other tasks' targets are flat-topped where the shape is (equal height), zero elsewhere, and is scaled to the
 current material's volume so OT compares like with like (Sec. III-B normalisation).
 """
 
@@ -21,7 +24,7 @@ import numpy as np
 from planners.heightmap import HeightMap
 from sandsim import font, shapes
 
-__all__ = ["Task", "Gather", "Separate", "Letter", "Image", "mask_profile", "nominal_centres"]
+__all__ = ["Task", "Gather", "Separate", "Letter", "Image", "Level", "mask_profile", "nominal_centres"]
 
 
 class Task:
@@ -243,3 +246,93 @@ def load_mask(path, invert: bool = False) -> np.ndarray:
     if not arr.sum() > 0:
         raise ValueError(f"task.path={path}: the mask is empty (no pixel marks material)")
     return arr
+
+
+class Level(Task):
+    """A plane over a rectangular region holding the current volume (levelling and grading).
+
+    Cells whose centres lie in ``region_m = (x_min, x_max, y_min, y_max)`` (table frame, metres;
+    ``None``: the whole workspace) get the height ``h0 + tan(slope_deg) * u`` with ``u`` the distance
+    along ``direction_deg`` (from +x, counter-clockwise: the way the plane rises) from the region's
+    centroid, so the linear part holds no volume and ``h0 = V / (N * cell area)`` for ``N`` cells;
+    every other cell is zero. ``volume_m3`` (the config's ``volume_m3``) lets :meth:`check` refuse,
+    before the run, a slope that drives the plane below the table."""
+
+    name = "level"
+
+    def __init__(self, region_m=None, slope_deg: float = 0.0, direction_deg: float = 0.0,
+                 volume_m3: float | None = None, **kw):
+        super().__init__(**kw)
+        if region_m is not None:
+            try:
+                region = tuple(float(v) for v in region_m)
+            except (TypeError, ValueError):
+                raise ValueError(f"task.region_m must be [x_min, x_max, y_min, y_max] in metres or null, "
+                                 f"got {region_m!r}") from None
+            if len(region) != 4 or not np.all(np.isfinite(region)) or not (region[0] < region[1] and region[2] < region[3]):
+                raise ValueError(f"task.region_m must be [x_min, x_max, y_min, y_max] in metres with "
+                                 f"x_min < x_max and y_min < y_max, got {region_m!r}")
+            region_m = region
+        try:
+            slope, direction = float(slope_deg), float(direction_deg)
+        except (TypeError, ValueError):
+            raise ValueError(f"task.slope_deg and task.direction_deg must be numbers (degrees), "
+                             f"got {slope_deg!r}, {direction_deg!r}") from None
+        if not (np.isfinite(slope) and 0.0 <= slope < 90.0):
+            raise ValueError(f"task.slope_deg must lie in [0, 90) degrees, got {slope_deg!r}")
+        if not np.isfinite(direction):
+            raise ValueError(f"task.direction_deg must be a finite angle in degrees, got {direction_deg!r}")
+        if volume_m3 is not None and not (float(volume_m3) > 0 and np.isfinite(float(volume_m3))):
+            raise ValueError(f"task.volume_m3 must be a positive volume in m^3, got {volume_m3!r}")
+        self.region_m, self.slope_deg, self.direction_deg = region_m, slope, direction
+        self.volume_m3 = None if volume_m3 is None else float(volume_m3)
+
+    def _mask_and_rise(self, grid) -> tuple[np.ndarray, np.ndarray]:
+        """The region's cells and ``tan(slope) * u`` on the grid (zero outside the region)."""
+        x_min, x_max, y_min, y_max = grid.extent_m
+        if self.region_m is not None:
+            rx0, rx1, ry0, ry1 = self.region_m
+            tol = 1e-9
+            if rx0 < x_min - tol or rx1 > x_max + tol or ry0 < y_min - tol or ry1 > y_max + tol:
+                raise ValueError(f"task.region_m={list(self.region_m)} leaves the workspace "
+                                 f"[{x_min}, {x_max}] x [{y_min}, {y_max}] m")
+        else:
+            rx0, rx1, ry0, ry1 = x_min, x_max, y_min, y_max
+        xs, ys = grid.axes_m()
+        x, y = np.meshgrid(xs, ys, indexing="ij")
+        mask = (x >= rx0 - 1e-12) & (x <= rx1 + 1e-12) & (y >= ry0 - 1e-12) & (y <= ry1 + 1e-12)
+        if not mask.any():
+            raise ValueError(f"task.region_m={list(self.region_m)} holds no cell centre of the "
+                             f"{grid.resolution_m} m grid")
+        d = np.deg2rad(self.direction_deg)
+        u = (x - x[mask].mean()) * np.cos(d) + (y - y[mask].mean()) * np.sin(d)
+        rise = np.where(mask, np.tan(np.deg2rad(self.slope_deg)) * u, 0.0)
+        return mask, rise
+
+    def plane(self, grid, volume_m3: float) -> np.ndarray:
+        """The target heights (metres) on ``grid`` for ``volume_m3``; ``ValueError`` if they dip
+        below the table."""
+        mask, rise = self._mask_and_rise(grid)
+        h0 = volume_m3 / (np.count_nonzero(mask) * grid.cell_area_m2)
+        low = float(rise[mask].min())
+        if h0 + low < -1e-12:  # low = tan(slope) * u_min < 0
+            steepest = np.rad2deg(np.arctan(h0 * np.tan(np.deg2rad(self.slope_deg)) / -low))
+            raise ValueError(f"task.slope_deg={self.slope_deg} drives the plane {1000 * -(h0 + low):.1f} mm below "
+                             f"the table at its low edge (mean height {1000 * h0:.1f} mm for {volume_m3:g} m^3); "
+                             f"this region and volume allow at most {steepest:.2f} deg")
+        return np.where(mask, np.maximum(h0 + rise, 0.0), 0.0)
+
+    def target(self, current: HeightMap, rng: np.random.Generator) -> HeightMap:
+        if current.is_empty:
+            raise ValueError(f"task={self.name}: the current height map holds no material to shape")
+        return HeightMap(self.plane(current.grid, current.volume_m3), current.grid)
+
+    def check(self, grid, rng: np.random.Generator) -> None:
+        if self.volume_m3 is None:
+            self._mask_and_rise(grid)
+        else:
+            self.plane(grid, self.volume_m3)
+
+    def describe(self):
+        return {"task": self.name, "region_m": None if self.region_m is None else list(self.region_m),
+                "slope_deg": self.slope_deg, "direction_deg": self.direction_deg}

@@ -134,6 +134,11 @@ BAD_INPUTS = [
     (["+task=sep4", "task.radius_m=0.2"], "could not place 4 disks of radius 0.2 m"),
     (["+task=letter", "task.letter=7"], "task.letter=7"),
     (["+task=letter", "task.letter=ab"], "A-Z"),
+    (["+task=level", "task.region_m=[0,0.6,0,0.5]"], "task.region_m=[0.0, 0.6, 0.0, 0.5] leaves the workspace"),
+    (["+task=level", "task.region_m=[0.3,0.1,0,0.5]"], "task.region_m must be"),
+    (["+task=level", "task.slope_deg=5"], "task.slope_deg=5.0 drives the plane"),
+    (["+task=level", "task.slope_deg=-1"], "task.slope_deg must lie in [0, 90)"),
+    (["+task=level", "metrics.grade_tolerance_m=0"], "metrics.grade_tolerance_m=0"),
     # target images and arrays
     (["+task=image"], "task.path"),
     (["+task=image", "task.path=/nonexistent/x.png"], "no such file"),

@@ -499,7 +499,9 @@ def _num(x) -> str:
 
 RUN_COLUMNS = ["experiment", "task", "task_seed", "init", "planner", "material", "seed", "sweeps",
                "initial_emd_mm", "final_emd_mm", "final_iou", "overrides",
-               "run", "state", "backend", "sweeps_done", "initial_iou", "wall_s", "status", "error"]
+               "run", "state", "backend", "sweeps_done", "initial_iou", "wall_s", "status", "error",
+               # grading metrics (issue 13; empty for runs made before them)
+               "initial_rms_mm", "final_rms_mm", "final_max_abs_mm", "final_within_tol", "grade_tolerance_m"]
 
 
 def runs_csv(records: list[RunRecord]) -> str:

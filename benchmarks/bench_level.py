@@ -1,0 +1,78 @@
+"""Levelling on the push-model world (issue 13): RMS height error before and after each planner.
+
+For each init (``--inits``, default blob4 and gaussian), planner (``--planners``, default OURS,
+MAX-OT, DIFF-MAP) and seed (``--seeds``), one ``+task=level`` episode on ``backend=push_model`` over a
+1 m x 1 m workspace at 2 cm (50 x 50 cells), ``--volume-m3`` of material (default 4 litres: the
+paper's 1 litre per 0.25 m^2, a 4 mm level) and the init's sweep budget (``--sweeps`` to change it).
+It prints one row per init and planner: median initial and final RMS height error (mm), the median
+RMS reduction, the fraction of cells within ``metrics.grade_tolerance_m`` (1 cm), final EMD.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_level.py [--seeds 0 1 2] [--inits blob4 gaussian] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.eval_push_model import compose  # noqa: E402
+
+KEYS = ("planner", "init", "seed", "sweeps_done", "status", "initial_rms_mm", "final_rms_mm",
+        "initial_max_abs_mm", "final_max_abs_mm", "initial_within_tol", "final_within_tol",
+        "initial_emd_mm", "final_emd_mm", "wall_s")
+
+
+def run_one(init: str, planner: str, seed: int, volume_m3: float, sweeps: int | None, extra: list[str]) -> dict:
+    from sandsim.episode import build, run_episode
+
+    overrides = ["+task=level", f"init={init}", f"planner={planner}", f"seed={seed}", "backend=push_model",
+                 "progress=false", "workspace.size_m=[1.0,1.0]", "workspace.resolution_m=0.02",
+                 f"volume_m3={volume_m3}", *extra]
+    if sweeps is not None:
+        overrides.append(f"sweeps={sweeps}")
+    episode = build(compose(overrides))
+    with tempfile.TemporaryDirectory(prefix="sandsim_level_") as out:
+        summary = run_episode(episode, out)
+    return {k: summary[k] for k in KEYS}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--inits", nargs="*", default=["blob4", "gaussian"])
+    ap.add_argument("--planners", nargs="*", default=["ours", "max_ot", "diff_map"])
+    ap.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2])
+    ap.add_argument("--volume-m3", type=float, default=4e-3)
+    ap.add_argument("--sweeps", type=int, default=None)
+    ap.add_argument("--set", nargs="*", default=[], help="extra overrides, e.g. task.slope_deg=0.1")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    runs = []
+    print("| init | planner | seeds | sweeps | RMS mm initial -> final (median) | RMS reduction (median, min-max) | "
+          "within 1 cm final | max abs mm final | EMD mm final |\n|---|---|---|---|---|---|---|---|---|", flush=True)
+    for init in args.inits:
+        for planner in args.planners:
+            mine = [run_one(init, planner, s, args.volume_m3, args.sweeps, args.set) for s in args.seeds]
+            runs += mine
+            red = np.array([1 - r["final_rms_mm"] / r["initial_rms_mm"] for r in mine])
+            med = {k: float(np.median([r[k] for r in mine])) for k in KEYS if isinstance(mine[0][k], float)}
+            print(f"| {init} | {planner} | {len(mine)} | {mine[0]['sweeps_done']} | {med['initial_rms_mm']:.2f} -> "
+                  f"{med['final_rms_mm']:.2f} | {100 * np.median(red):.1f} % ({100 * red.min():.1f} to "
+                  f"{100 * red.max():.1f} %) | {med['final_within_tol']:.3f} | {med['final_max_abs_mm']:.1f} | "
+                  f"{med['final_emd_mm']:.1f} |", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(runs, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

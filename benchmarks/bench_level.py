@@ -7,9 +7,15 @@ paper's 1 litre per 0.25 m^2, a 4 mm level) and the init's sweep budget (``--swe
 It prints one row per init and planner: median initial and final RMS height error (mm), the median
 RMS reduction, the fraction of cells within ``metrics.grade_tolerance_m`` (1 cm), final EMD.
 
+``--repose-deg A`` replaces the push-model world by the push model followed by an avalanche of every
+slope steeper than ``A`` degrees (:func:`planners.sweep_model.relax`, mass conserving): a world in
+which piles slump, run by a plain loop here (observe, plan, push, relax; EMD and grading as the
+episode computes them), not a ``backend``.
+
 Usage::
 
     .venv/bin/python benchmarks/bench_level.py [--seeds 0 1 2] [--inits blob4 gaussian] [--json out.json]
+    .venv/bin/python benchmarks/bench_level.py --repose-deg 32
 """
 
 from __future__ import annotations
@@ -46,6 +52,41 @@ def run_one(init: str, planner: str, seed: int, volume_m3: float, sweeps: int | 
     return {k: summary[k] for k in KEYS}
 
 
+def run_slumping(init: str, planner: str, seed: int, volume_m3: float, sweeps: int | None, extra: list[str],
+                  repose_deg: float) -> dict:
+    """The same episode in a push-model world whose piles avalanche at ``repose_deg`` after each sweep."""
+    import time
+
+    from planners import HeightMap, PlannerError, emd_mm, grade_errors, push
+    from planners.sweep_model import relax
+    from sandsim.episode import build, episode_rngs
+
+    overrides = ["+task=level", f"init={init}", f"planner={planner}", f"seed={seed}", "backend=push_model",
+                 "progress=false", "workspace.size_m=[1.0,1.0]", "workspace.resolution_m=0.02",
+                 f"volume_m3={volume_m3}", *extra]
+    if sweeps is not None:
+        overrides.append(f"sweeps={sweeps}")
+    ep = build(compose(overrides))
+    rng_target, rng_plan = episode_rngs(seed)
+    t0 = time.perf_counter()
+    current = ep.init.heightmap(ep.grid, volume_m3)
+    target = ep.task.target(current, rng_target)
+    g0, e0 = grade_errors(current, target, ep.grade_tolerance_m), emd_mm(current, target)
+    done, status = 0, "finished"
+    for _ in range(ep.sweeps):
+        try:
+            sweep = ep.planner(current, target, rng_plan)
+        except PlannerError:
+            status = "planner_stopped"
+            break
+        current = HeightMap(relax(push(current, sweep).heights_m, ep.grid.resolution_m, repose_deg), ep.grid)
+        done += 1
+    g1 = grade_errors(current, target, ep.grade_tolerance_m)
+    return {"planner": planner, "init": init, "seed": seed, "sweeps_done": done, "status": status,
+            **{f"initial_{k}": v for k, v in g0.items()}, **{f"final_{k}": v for k, v in g1.items()},
+            "initial_emd_mm": e0, "final_emd_mm": emd_mm(current, target), "wall_s": time.perf_counter() - t0}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--inits", nargs="*", default=["blob4", "gaussian"])
@@ -54,6 +95,7 @@ def main(argv=None) -> int:
     ap.add_argument("--volume-m3", type=float, default=4e-3)
     ap.add_argument("--sweeps", type=int, default=None)
     ap.add_argument("--set", nargs="*", default=[], help="extra overrides, e.g. task.slope_deg=0.1")
+    ap.add_argument("--repose-deg", type=float, default=None, help="piles avalanche at this angle (see above)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     runs = []
@@ -61,7 +103,11 @@ def main(argv=None) -> int:
           "within 1 cm final | max abs mm final | EMD mm final |\n|---|---|---|---|---|---|---|---|---|", flush=True)
     for init in args.inits:
         for planner in args.planners:
-            mine = [run_one(init, planner, s, args.volume_m3, args.sweeps, args.set) for s in args.seeds]
+            if args.repose_deg is None:
+                mine = [run_one(init, planner, s, args.volume_m3, args.sweeps, args.set) for s in args.seeds]
+            else:
+                mine = [run_slumping(init, planner, s, args.volume_m3, args.sweeps, args.set, args.repose_deg)
+                        for s in args.seeds]
             runs += mine
             red = np.array([1 - r["final_rms_mm"] / r["initial_rms_mm"] for r in mine])
             med = {k: float(np.median([r[k] for r in mine])) for k in KEYS if isinstance(mine[0][k], float)}

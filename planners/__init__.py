@@ -1,4 +1,4 @@
-"""sandsim's planners: optimal transport on height maps and sweep planning (numpy only, no Taichi).
+"""sandsim's planners: optimal transport on height maps and sweep planning (numpy, scipy, POT, OR-tools; no Taichi).
 
 Usable as a library without the simulator::
 

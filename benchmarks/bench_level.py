@@ -38,15 +38,19 @@ KEYS = ("planner", "init", "seed", "sweeps_done", "status", "initial_rms_mm", "f
         "initial_emd_mm", "final_emd_mm", "wall_s")
 
 
-def run_one(init: str, planner: str, seed: int, volume_m3: float, sweeps: int | None, extra: list[str]) -> dict:
-    from sandsim.episode import build, run_episode
-
+def level_overrides(init: str, planner: str, seed: int, volume_m3: float, sweeps: int | None,
+                    extra: list[str]) -> list[str]:
+    """The CLI overrides of one levelling episode: 1 m x 1 m at 2 cm on the push model."""
     overrides = ["+task=level", f"init={init}", f"planner={planner}", f"seed={seed}", "backend=push_model",
                  "progress=false", "workspace.size_m=[1.0,1.0]", "workspace.resolution_m=0.02",
                  f"volume_m3={volume_m3}", *extra]
-    if sweeps is not None:
-        overrides.append(f"sweeps={sweeps}")
-    episode = build(compose(overrides))
+    return overrides if sweeps is None else [*overrides, f"sweeps={sweeps}"]
+
+
+def run_one(init: str, planner: str, seed: int, volume_m3: float, sweeps: int | None, extra: list[str]) -> dict:
+    from sandsim.episode import build, run_episode
+
+    episode = build(compose(level_overrides(init, planner, seed, volume_m3, sweeps, extra)))
     with tempfile.TemporaryDirectory(prefix="sandsim_level_") as out:
         summary = run_episode(episode, out)
     return {k: summary[k] for k in KEYS}
@@ -61,12 +65,7 @@ def run_slumping(init: str, planner: str, seed: int, volume_m3: float, sweeps: i
     from planners.sweep_model import relax
     from sandsim.episode import build, episode_rngs
 
-    overrides = ["+task=level", f"init={init}", f"planner={planner}", f"seed={seed}", "backend=push_model",
-                 "progress=false", "workspace.size_m=[1.0,1.0]", "workspace.resolution_m=0.02",
-                 f"volume_m3={volume_m3}", *extra]
-    if sweeps is not None:
-        overrides.append(f"sweeps={sweeps}")
-    ep = build(compose(overrides))
+    ep = build(compose(level_overrides(init, planner, seed, volume_m3, sweeps, extra)))
     rng_target, rng_plan = episode_rngs(seed)
     t0 = time.perf_counter()
     current = ep.init.heightmap(ep.grid, volume_m3)

@@ -72,3 +72,17 @@ def test_grading_metrics():
     assert grade_errors(HeightMap(b, GRID), HeightMap(b, GRID)) == {"rms_mm": 0.0, "max_abs_mm": 0.0, "within_tol": 1.0}
     with pytest.raises(ValueError, match="tolerance_m"):
         grade_errors(HeightMap(a, GRID), HeightMap(b, GRID), tolerance_m=0)
+
+
+def test_level_benchmark_runs(capsys):
+    """benchmarks/bench_level.py end to end on one sweep, in both worlds."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_level.py"
+    spec = importlib.util.spec_from_file_location("_bench_level", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    for extra in ([], ["--repose-deg", "32"]):
+        assert mod.main(["--seeds", "0", "--inits", "blob4", "--planners", "ours", "--sweeps", "1", *extra]) == 0
+        assert "| blob4 | ours | 1 | 1 |" in capsys.readouterr().out

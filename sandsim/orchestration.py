@@ -40,11 +40,19 @@ class ResumeError(RuntimeError):
     """The run folder holds a finished run of a different configuration."""
 
 
+#: settings that change only a reported metric, not the episode (a run made before one existed
+#: is the same run)
+METRIC_ONLY_KEYS = (("metrics", "grade_tolerance_m"),)
+
+
 def comparable_config(config: dict) -> dict:
     """The part of a resolved config that decides an episode's result (JSON-normalised)."""
     c = json.loads(json.dumps(config, default=str))
     for k in NON_RESULT_KEYS:
         c.pop(k, None)
+    for group, key in METRIC_ONLY_KEYS:
+        if isinstance(c.get(group), dict):
+            c[group].pop(key, None)
     return c
 
 

@@ -434,3 +434,20 @@ def test_tally_lists_unfinished_runs_and_sets_the_exit_status(tmp_path, capsys):
     assert "1 finished, 0 failed, 1 unfinished" in out and "unfinished: 1_cut" in out
     (tmp_path / "1_cut" / "summary.json").write_text("{}")
     MultirunTally().on_multirun_end(cfg)  # everything finished: no exit
+
+
+def test_resume_accepts_runs_made_before_a_metric_only_setting_existed(tmp_path):
+    """metrics.grade_tolerance_m changes a reported metric only: a run whose stored config predates
+    it is the same run; a changed result setting is still refused."""
+    cfg = _compose(["+task=gather", "sweeps=1", "rerun.enabled=false", *BASE])
+    status, summary = run_job(cfg, tmp_path / "job", multirun=True)
+    assert status == FINISHED
+    path = tmp_path / "job" / "summary.json"
+    s = json.loads(path.read_text())
+    del s["config"]["metrics"]["grade_tolerance_m"]
+    path.write_text(json.dumps(s))
+    assert finished_summary(tmp_path / "job", cfg)["final_emd_mm"] == summary["final_emd_mm"]
+    s["config"]["metrics"]["iou_threshold_m"] = 0.005
+    path.write_text(json.dumps(s))
+    with pytest.raises(ResumeError, match="iou_threshold_m"):
+        finished_summary(tmp_path / "job", cfg)

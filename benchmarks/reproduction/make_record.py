@@ -100,6 +100,34 @@ def _fmt(x: float) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{x:.1f}"
 
 
+ARCHIVE = "study_runs.tar.xz"
+#: what the archive keeps of a run folder: enough to rebuild this record and to resume the study
+ARCHIVED = ("summary.json", "failed.json", "metrics.csv", "heightmaps.npz", ".hydra/overrides.yaml",
+            ".hydra/config.yaml")
+
+
+def archive(study: Path, out: Path) -> int:
+    """``out`` (tar.xz) with the study's multirun records and, per run, :data:`ARCHIVED`; restore with
+    ``tar -xJf out -C <folder>`` and point ``run_study.sh`` / this script at ``<folder>/<study name>``.
+    Returns the number of files."""
+    import tarfile
+
+    files = [f for f in (study / "study.log", study / "commit") if f.is_file()]
+    for preset in PRESETS:
+        folder = study / preset
+        if not folder.is_dir():
+            continue
+        files += [f for f in (folder / "multirun.yaml",) if f.is_file()]
+        for run in sorted(d for d in folder.iterdir() if d.is_dir() and d.name != "report"):
+            files += [run / name for name in ARCHIVED if (run / name).is_file()]
+    tmp = out.with_name(f".{out.name}.tmp")
+    with tarfile.open(tmp, "w:xz") as tar:
+        for f in files:
+            tar.add(f, arcname=str(Path(study.name) / f.relative_to(study)))
+    tmp.replace(out)
+    return len(files)
+
+
 def build(study: Path, record: Path, machine_note: str = "") -> str:
     record.mkdir(parents=True, exist_ok=True)
     rows, sections, verdicts, walls, causes = [], [], [], {}, []
@@ -207,6 +235,10 @@ def build(study: Path, record: Path, machine_note: str = "") -> str:
         "python -m sandsim <overrides of any row of runs.csv>                 # re-run one episode",
         "```",
         "",
+        f"`{ARCHIVE}` keeps every run folder's summary, metrics, height maps and overrides (`tar -xJf "
+        f"{ARCHIVE} -C outputs/` restores `outputs/{study.name}/`, from which `run_study.sh` resumes and "
+        "this script rebuilds the record).",
+        "",
         "`runs.csv`: one row per episode; `overrides` is the exact override list of that episode "
         "(`python -m sandsim` plus it re-runs it; `rerun.enabled=False progress=False` only switch off the "
         "recording and the progress bar).",
@@ -259,6 +291,7 @@ def main(argv=None) -> int:
     ap.add_argument("study", nargs="?", default="outputs/reproduction", help="the folder run_study.sh wrote")
     ap.add_argument("--record", default=str(ROOT / "benchmarks" / "reproduction"), help="where to write")
     ap.add_argument("--machine-note", default="", help="a sentence on the machine's load during the study")
+    ap.add_argument("--archive", action="store_true", help=f"also write {ARCHIVE} (the run folders' records)")
     args = ap.parse_args(argv)
     study = Path(args.study)
     if not study.is_dir():
@@ -266,6 +299,9 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     build(study, Path(args.record), args.machine_note)
+    if args.archive:
+        n = archive(study, Path(args.record) / ARCHIVE)
+        print(f"wrote {args.record}/{ARCHIVE} ({n} files)")
     print(f"wrote {args.record}/README.md and runs.csv")
     return 0
 

@@ -11,6 +11,8 @@ n_samples: 10          # L, edges sampled from T
 delta_refine_m: 0.02   # spacing of interpolated sweep ends, m
 delta_min_m: 0.03      # shortest sweep, m (null: one cell; the paper leaves it open)
 width_m: 0.07          # spatula width, m
-solver: auto           # auto (pot up to 2500 cells, stencil above) | pot | highs | clarabel | stencil | stencil32
+solver: pot            # pot | highs | clarabel | stencil | stencil32 | auto (pot up to 2500 cells, stencil above;
+                       # the default for large maps once the reproduction study is complete: a changed
+                       # default would make the study's finished runs differ in configuration)
 ot_mode: excess        # full (the paper) | excess (same cost, no zero-length 'stay' edges)
 back_offsets_m: [0.0, 0.04, 0.08, 0.16, 0.32]  # also start this far back along each edge, m ([0.0]: the paper)

@@ -252,6 +252,6 @@ def test_the_reproduction_record_builds_from_a_study_folder(grid, tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "record" / "runs.csv")))
     assert list(rows[0]) == RECORD_COLUMNS and len(rows) == 4
     assert {r["experiment"] for r in rows} == {"smoke"} and all(r["overrides"] for r in rows)
-    assert "| yes | Table I, 1-blob: lowest median final EMD OURS" in text or "| **no** | Table I, 1-blob" in text
+    assert "| yes | `table1`: Table I, 1-blob: lowest median final EMD OURS" in text or "| **no** | `table1`: Table I" in text
     assert "OURS ratio" in text and "repose floor" in text and "10.0 min" in text
     assert "Not run yet" in text                           # table2, letters, materials are missing

@@ -161,9 +161,9 @@ def build(study: Path, record: Path, machine_note: str = "") -> str:
             for row, best, med in _verdict_rows(t):
                 label = INIT_LABELS.get(row, row)
                 ok = best == SHIPPED
-                line = (f"{t.title.split(':')[0]}, {label}: lowest median final EMD "
+                line = (f"`{preset}`: {t.title.split(':')[0]}, {label}: lowest median final EMD "
                         f"{PLANNER_LABELS[best]} ({', '.join(f'{PLANNER_LABELS[p]} {_fmt(v)}' for p, v in med.items())} mm)")
-                if t.key in ("gather", "separation") and SHIPPED in t.planners:
+                if t.key in ("gather", "separation") and SHIPPED in t.planners and preset != "materials":
                     from sandsim.report import PAPER_RATIOS
                     paper = PAPER_RATIOS.get((t.key, row), {}).get("ours")
                     ratio = ratio_of_medians(t, row, SHIPPED)

@@ -45,6 +45,7 @@ import json
 import re
 import shlex
 import sys
+from functools import cached_property
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -112,7 +113,7 @@ class RunRecord:
         return (self.key("task"), self.key("planner"), self.key("init"), self.key("seed"), self.task_seed,
                 self.key("material"))
 
-    @property
+    @cached_property
     def overrides(self) -> list[str]:
         """The job's command-line overrides without ``hydra`` keys (re-run: ``python -m sandsim <these>``)."""
         if self.path is None:

@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.reproduction.diagnose import diagnose_folder  # noqa: E402
 from sandsim.io import atomic_write_text  # noqa: E402
-from sandsim.report import (INIT_LABELS, PLANNER_LABELS, ReportError, paper_markdown,  # noqa: E402
+from sandsim.report import (INIT_LABELS, PAPER_RATIOS, PLANNER_LABELS, ReportError, paper_markdown,  # noqa: E402
                             ratio_of_medians, table_markdown, table_of, write_report)
 
 PRESETS = ("table1", "table2", "letters", "materials")
@@ -164,7 +164,6 @@ def build(study: Path, record: Path, machine_note: str = "") -> str:
                 line = (f"`{preset}`: {t.title.split(':')[0]}, {label}: lowest median final EMD "
                         f"{PLANNER_LABELS[best]} ({', '.join(f'{PLANNER_LABELS[p]} {_fmt(v)}' for p, v in med.items())} mm)")
                 if t.key in ("gather", "separation") and SHIPPED in t.planners and preset != "materials":
-                    from sandsim.report import PAPER_RATIOS
                     paper = PAPER_RATIOS.get((t.key, row), {}).get("ours")
                     ratio = ratio_of_medians(t, row, SHIPPED)
                     if paper is not None and np.isfinite(ratio):

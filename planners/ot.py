@@ -14,8 +14,9 @@ its plan is not a vertex and is thresholded at ``clarabel_threshold`` of the lar
 Fast solvers for large maps: ``"stencil"`` (16 neighbours) and ``"stencil32"`` solve the uncapacitated
 min-cost flow from the excess map ``max(h~S - h~T, 0)`` to the lack map ``max(h~T - h~S, 0)`` on the
 grid graph whose arcs join each cell to its stencil neighbours (primitive steps ``(dx, dy)`` with
-``max(|dx|, |dy|) <= 2`` or ``3``) at cost ``||(dx, dy)|| * resolution``, with OR-tools'
-``SimpleMinCostFlow``, and decompose the flow into source-to-target paths; each path becomes one plan
+``max(|dx|, |dy|) <= 2`` or ``3``) at cost ``||(dx, dy)|| * resolution``, with POT's network simplex on a sparse cost matrix (the
+transshipment problem reduced to a bipartite one) up to 100 x 100 cells and OR-tools' cost scaling
+``SimpleMinCostFlow`` above (:func:`stencil_flow`), and decompose the flow into source-to-target paths; each path becomes one plan
 entry ``(X_S,i, X_T,j, mass)``. The flow's cost is an upper bound on W1 at most 2.68 % (16) or
 1.29 % (32 neighbours) above it (Bassetti, Gualandi and Veneroni, SIAM J. Optim. 30(3), 2020), and
 the plan's cost ``sum T_ij c_ij`` (straight lines instead of stencil paths) lies between W1 and it.
@@ -250,8 +251,11 @@ _STENCIL_L = {16: 2, 32: 3}
 #: 16-neighbour stencil above: at 50 x 50 both took 0.14-0.20 s on the excess maps (POT 0.63 s on the
 #: full maps), at 40 x 40 POT was faster or equal (benchmarks/RESULTS.md, "Fast W1 solver").
 AUTO_STENCIL_ABOVE_CELLS = 2500
-_SUPPLY_UNITS = 1_000_000    # integer mass units of the moved mass (OR-tools needs integers)
-_COST_UNITS = 1_000          # integer cost units per cell length
+_SUPPLY_UNITS = 1_000_000    # integer mass units of the moved mass (an integral flow decomposes exactly)
+_COST_UNITS = 1_000          # cost scaling: integer cost units per cell length
+#: ``stencil_flow(engine="auto")`` uses POT's network simplex up to this many cells and OR-tools'
+#: cost scaling above (benchmarks/RESULTS.md, "Fast W1 solver").
+SIMPLEX_MAX_CELLS = 100 * 100
 
 
 def resolve_solver(solver: str, n_cells: int) -> str:
@@ -297,30 +301,79 @@ def _integer_masses(x: np.ndarray, units: int) -> np.ndarray:
     return out
 
 
-def stencil_flow(excess: np.ndarray, lack: np.ndarray, shape: tuple[int, int], neighbours: int = 16):
+def stencil_flow(excess: np.ndarray, lack: np.ndarray, shape: tuple[int, int], neighbours: int = 16,
+                 engine: str = "auto"):
     """Min-cost flow from ``excess`` to ``lack`` (flat C-order ``(n_cells,)`` masses of equal sum)
-    along the stencil graph's arcs, with OR-tools' ``SimpleMinCostFlow`` (cost scaling).
+    along the stencil graph's arcs.
+
+    ``engine``: ``"simplex"`` (POT's network simplex, :func:`_flow_network_simplex`), ``"cost_scaling"``
+    (OR-tools' ``SimpleMinCostFlow``, :func:`_flow_cost_scaling`) or ``"auto"``: the simplex up to
+    ``SIMPLEX_MAX_CELLS`` cells, cost scaling above (the faster one at each size, measured in
+    benchmarks/RESULTS.md, "Fast W1 solver"). Both return an optimal flow of the same problem.
 
     Returns ``(tails, heads, flow_units, supply_units, demand_units)``: the arcs carrying flow (cell
     indices) with their integer flows, and the integer masses ``excess`` and ``lack`` were rounded to
-    (``_SUPPLY_UNITS`` in all; a unit is ``excess.sum() / _SUPPLY_UNITS``). Arc costs are the steps'
-    lengths rounded to ``1 / _COST_UNITS`` of a cell."""
-    from ortools.graph.python import min_cost_flow
-
+    (``_SUPPLY_UNITS`` in all; a unit is ``excess.sum() / _SUPPLY_UNITS``)."""
+    if engine == "auto":
+        engine = "simplex" if excess.size <= SIMPLEX_MAX_CELLS else "cost_scaling"
+    if engine not in ("simplex", "cost_scaling"):
+        raise ValueError(f"unknown stencil flow engine {engine!r}; valid: auto, simplex, cost_scaling")
     supply = _integer_masses(excess, _SUPPLY_UNITS)
     demand = _integer_masses(lack, _SUPPLY_UNITS)
     tails, heads, lengths = _grid_arcs(shape, neighbours)
+    solve = _flow_network_simplex if engine == "simplex" else _flow_cost_scaling
+    t_, h_, flows = solve(tails, heads, lengths, supply, demand)
+    net = np.bincount(t_, flows, excess.size) - np.bincount(h_, flows, excess.size)
+    if not np.array_equal(net, (supply - demand).astype(float)):
+        raise RuntimeError(f"the stencil flow ({engine}) does not conserve mass")
+    return t_, h_, flows, supply, demand
+
+
+def _flow_network_simplex(tails, heads, lengths, supply, demand):
+    """The stencil flow with POT's network simplex (``ot.emd`` on a sparse cost matrix).
+
+    The transshipment problem on the grid graph is solved as a bipartite transport problem (the
+    classical reduction): every cell ``i`` is a source of ``s_i + K`` units and a sink of
+    ``d_i + K`` units, joined by the stencil arcs ``i -> j`` at cost ``||(dx, dy)||`` (cells) and by
+    a zero-cost arc ``i -> i``. A bipartite flow ``x`` is a grid flow with ``out_i - in_i = s_i - d_i``
+    (the ``x_ii`` absorb the rest), feasible whenever no cell passes more than ``K`` units on; with
+    ``K`` the total supply that always holds, so both problems have the same optimum. The masses are
+    integers, so the simplex's vertex flow is integral (a network matrix is totally unimodular).
+    Returns ``(tails, heads, flow_units)`` of the arcs carrying flow."""
+    import ot
+
+    n = supply.size
+    cells = np.arange(n, dtype=np.int64)
+    cost = sp.coo_array((np.concatenate([lengths, np.zeros(n)]),
+                         (np.concatenate([tails, cells]), np.concatenate([heads, cells]))), shape=(n, n))
+    K = float(supply.sum())
+    plan, log = ot.emd((supply + K).astype(float), (demand + K).astype(float), cost,
+                       numItermax=max(100_000, 200 * cost.nnz), log=True, check_marginals=False)
+    if log.get("result_code", 1) != 1 or log.get("warning"):
+        raise RuntimeError(f"POT's network simplex failed on the stencil graph: {log.get('warning')}")
+    plan = sp.coo_array(plan)
+    moving = (plan.row != plan.col) & (plan.data > 0.5)
+    return (plan.row[moving].astype(np.int64), plan.col[moving].astype(np.int64),
+            np.rint(plan.data[moving]).astype(np.int64))
+
+
+def _flow_cost_scaling(tails, heads, lengths, supply, demand):
+    """The stencil flow with OR-tools' ``SimpleMinCostFlow`` (cost scaling push-relabel), arc costs
+    the steps' lengths rounded to ``1 / _COST_UNITS`` of a cell. Returns ``(tails, heads, flow_units)``
+    of the arcs carrying flow."""
+    from ortools.graph.python import min_cost_flow
+
     mcf = min_cost_flow.SimpleMinCostFlow()
     arcs = mcf.add_arcs_with_capacity_and_unit_cost(
-        tails.astype(np.int32), heads.astype(np.int32), np.full(tails.size, _SUPPLY_UNITS, dtype=np.int64),
+        tails.astype(np.int32), heads.astype(np.int32), np.full(tails.size, int(supply.sum()), dtype=np.int64),
         np.round(lengths * _COST_UNITS).astype(np.int64))
-    mcf.set_nodes_supplies(np.arange(excess.size, dtype=np.int32), supply - demand)
+    mcf.set_nodes_supplies(np.arange(supply.size, dtype=np.int32), supply - demand)
     status = mcf.solve()
     if status != mcf.OPTIMAL:
         raise RuntimeError(f"OR-tools min-cost flow failed on the stencil graph: {status}")
     flows = mcf.flows(arcs)
     used = flows > 0
-    return tails[used], heads[used], flows[used], supply, demand
+    return tails[used], heads[used], flows[used]
 
 
 def decompose_paths(tails, heads, flows, supply, demand):

@@ -31,13 +31,43 @@ from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner, TargetReached
 from planners.heightmap import HeightMap, Sweep
 from planners.ot import check_solver, transport_plan
 
-__all__ = ["OursPlanner", "score_sweeps"]
+__all__ = ["OursPlanner", "score_sweeps", "DENSE_SCORE_MAX_PAIRS"]
+
+
+#: Above this many candidate-edge pairs :func:`score_sweeps` scores each candidate against only the
+#: edges whose source lies in its bounding box (large maps); at or below it, one dense array.
+DENSE_SCORE_MAX_PAIRS = 2_000_000
 
 
 def score_sweeps(starts_m: np.ndarray, ends_m: np.ndarray, width_m: float, src_xy_m: np.ndarray,
                  tgt_xy_m: np.ndarray, mass: np.ndarray, alpha_plus: float, alpha_minus: float) -> np.ndarray:
     """Proxy scores ``g(T, a)`` of ``C`` sweeps (``starts_m``, ``ends_m``: ``(C, 2)``) against the
-    ``E`` transport edges (``src_xy_m``, ``tgt_xy_m``: ``(E, 2)``, ``mass``: ``(E,)``). Returns ``(C,)``."""
+    ``E`` transport edges (``src_xy_m``, ``tgt_xy_m``: ``(E, 2)``, ``mass``: ``(E,)``). Returns ``(C,)``.
+
+    Up to ``DENSE_SCORE_MAX_PAIRS`` pairs ``C * E`` this is one ``C x E`` array; above, each candidate
+    is scored against the edges whose source lies in its footprint's bounding box (the others add 0),
+    which gives the same scores up to the order of the floating-point sum."""
+    if starts_m.shape[0] * src_xy_m.shape[0] <= DENSE_SCORE_MAX_PAIRS:
+        return _score_dense(starts_m, ends_m, width_m, src_xy_m, tgt_xy_m, mass, alpha_plus, alpha_minus)
+    order = np.argsort(src_xy_m[:, 0], kind="stable")
+    sx, sy = src_xy_m[order, 0], src_xy_m[order, 1]
+    pad = width_m / 2 + 1e-6
+    lo = np.minimum(starts_m, ends_m) - pad
+    hi = np.maximum(starts_m, ends_m) + pad
+    first = np.searchsorted(sx, lo[:, 0], side="left")
+    last = np.searchsorted(sx, hi[:, 0], side="right")
+    scores = np.zeros(starts_m.shape[0])
+    for c in range(starts_m.shape[0]):
+        idx = order[first[c]:last[c]]
+        idx = idx[(sy[first[c]:last[c]] >= lo[c, 1]) & (sy[first[c]:last[c]] <= hi[c, 1])]
+        if idx.size:
+            scores[c] = _score_dense(starts_m[c:c + 1], ends_m[c:c + 1], width_m, src_xy_m[idx], tgt_xy_m[idx],
+                                     mass[idx], alpha_plus, alpha_minus)[0]
+    return scores
+
+
+def _score_dense(starts_m, ends_m, width_m, src_xy_m, tgt_xy_m, mass, alpha_plus, alpha_minus) -> np.ndarray:
+    """:func:`score_sweeps` as one ``C x E`` array."""
     vec = ends_m - starts_m
     length = np.linalg.norm(vec, axis=1)
     n = vec / np.maximum(length, 1e-12)[:, None]                       # n_fw, (C, 2)

@@ -56,13 +56,16 @@ def test_marginals_equal_the_two_maps(solver, mode):
     ha, hb = a.normalised(), b.normalised()
     src, tgt = marginals(plan, grid.n_cells)
     moved = np.maximum(ha - hb, 0).sum()
-    unit = moved / _SUPPLY_UNITS  # the flow's integer mass unit: one per cell at most
+    unit = moved / _SUPPLY_UNITS  # the flow's integer mass unit
+    # Rows are exact up to a unit (each source's parcels are rescaled to its mass); a target cell is off
+    # by its own rounding (< 1 unit) plus < 1 unit per source cell whose rescaled parcels reach it.
+    feeders = np.bincount(plan.tgt[plan.src != plan.tgt], minlength=grid.n_cells)
     if mode == "full":
         np.testing.assert_allclose(src, ha, atol=1.01 * unit)
-        np.testing.assert_allclose(tgt, hb, atol=1.01 * unit)
+        assert np.all(np.abs(tgt - hb) <= (1 + feeders) * unit * 1.01)
     else:
         np.testing.assert_allclose(src, np.maximum(ha - hb, 0), atol=1.01 * unit)
-        np.testing.assert_allclose(tgt, np.maximum(hb - ha, 0), atol=1.01 * unit)
+        assert np.all(np.abs(tgt - np.maximum(hb - ha, 0)) <= (1 + feeders) * unit * 1.01)
     assert np.all(plan.mass > 0)
     xy = grid.centres_m()
     np.testing.assert_allclose(plan.src_xy_m, xy[plan.src])
@@ -149,3 +152,27 @@ def test_auto_is_pot_up_to_the_threshold_and_the_stencil_above():
 def test_unknown_solver_names_the_choices():
     with pytest.raises(ValueError, match="stencil32"):
         OursPlanner(solver="fast")
+
+
+@pytest.mark.parametrize("neighbours", [16, 32])
+def test_both_flow_engines_find_the_same_optimum(neighbours):
+    """POT's network simplex (bipartite reduction) and OR-tools' cost scaling solve the same stencil
+    min-cost flow: equal cost (up to cost scaling's 1/1000-cell rounding) and exact conservation."""
+    from planners.ot import _grid_arcs, stencil_flow
+
+    rng = np.random.default_rng(11)
+    grid = Grid((23, 19), 0.02)
+    a, b = random_map(grid, rng).normalised(), random_map(grid, rng).normalised()
+    ex, lk = np.maximum(a - b, 0), np.maximum(b - a, 0)
+    arcs = _grid_arcs(grid.shape, neighbours)
+    length = {(int(t), int(h)): float(c) for t, h, c in zip(*arcs)}
+    costs = {}
+    for engine in ("simplex", "cost_scaling"):
+        tails, heads, flows, supply, demand = stencil_flow(ex, lk, grid.shape, neighbours, engine=engine)
+        net = np.bincount(tails, flows, grid.n_cells) - np.bincount(heads, flows, grid.n_cells)
+        np.testing.assert_array_equal(net, supply - demand)
+        costs[engine] = sum(f * length[(int(t), int(h))] for t, h, f in zip(tails, heads, flows))
+    assert costs["simplex"] == pytest.approx(costs["cost_scaling"], rel=1e-3)
+    assert costs["simplex"] <= costs["cost_scaling"] * (1 + 1e-9)  # the simplex uses the exact lengths
+    with pytest.raises(ValueError, match="valid: auto, simplex, cost_scaling"):
+        stencil_flow(ex, lk, grid.shape, neighbours, engine="lemon")

@@ -145,6 +145,22 @@ def test_vectorised_scores_equal_the_naive_double_loop(pair, rng, alphas):
     assert np.ptp(fast) > 0
 
 
+def test_bounding_box_scoring_equals_the_dense_scores(pair, rng, monkeypatch):
+    """Large maps score each candidate against the edges in its bounding box only: same scores."""
+    import planners.ours as ours_module
+
+    cur, tgt = pair
+    plan = transport_plan(cur, tgt)
+    starts, ends = OursPlanner(back_offsets_m=(0.0, 0.08)).candidates(plan, cur.resolution_m, rng,
+                                                                       cur.grid.extent_m)
+    args = (starts, ends, 0.07, plan.src_xy_m, plan.tgt_xy_m, plan.mass, 1.0, 100.0)
+    dense = score_sweeps(*args)
+    monkeypatch.setattr(ours_module, "DENSE_SCORE_MAX_PAIRS", 0)
+    boxed = score_sweeps(*args)
+    np.testing.assert_allclose(boxed, dense, rtol=1e-10, atol=1e-15)
+    assert np.ptp(dense) > 0
+
+
 def test_ours_returns_its_best_candidate(pair, rng):
     cur, tgt = pair
     planner = OursPlanner()

@@ -87,6 +87,12 @@ class Planner:
         """Called by the episode after every executed ``sweep`` with the observed maps before and
         after it. A no-op here; planners that learn from what they see (LOOKAHEAD) override it."""
 
+    def ot_problems(self) -> list[tuple[str, str]]:
+        """The transport problems one planning step solves, as ``(solver, mode)`` pairs of
+        :func:`planners.ot.transport_plan` (none here); the episode sizes its memory check by them
+        (:func:`planners.ot.ot_memory_bytes`)."""
+        return []
+
     def workspace_for(self, current: HeightMap) -> tuple[float, float, float, float]:
         return self.workspace_m if self.workspace_m is not None else current.grid.extent_m
 

@@ -27,6 +27,9 @@ class MaxOTPlanner(Planner):
         self.solver = solver
         check_solver(solver)
 
+    def ot_problems(self) -> list[tuple[str, str]]:
+        return [(self.solver, "full")]
+
     def _plan(self, current: HeightMap, target: HeightMap, rng: np.random.Generator) -> Sweep:
         plan = transport_plan(current, target, solver=self.solver, mode="full")
         nontrivial = np.flatnonzero(plan.src != plan.tgt)

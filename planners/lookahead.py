@@ -96,6 +96,10 @@ class LookaheadPlanner(Planner):
 
     # -- the planner interface ----------------------------------------------------------------------
 
+    def ot_problems(self) -> list[tuple[str, str]]:
+        # OURS's plan, and the predicted maps' EMD (planners.metrics.emd_mm: POT on the excess maps)
+        return [*self.ours.ot_problems(), ("pot", "excess")]
+
     def observe(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> None:
         """Record the model's error on one executed sweep, then fit it to what was observed."""
         if not (before.is_empty or after.is_empty) and sweep.length_m > 0:

@@ -37,7 +37,8 @@ import scipy.sparse as sp
 from planners.heightmap import EmptyHeightMapError, HeightMap
 
 __all__ = ["TransportPlan", "transport_plan", "emd_m", "SOLVERS", "CHOICES", "STENCIL_WORST_CASE_ERROR",
-           "AUTO_STENCIL_ABOVE_CELLS", "resolve_solver"]
+           "AUTO_STENCIL_ABOVE_CELLS", "resolve_solver", "ot_memory_bytes", "DENSE_BYTES_PER_PAIR",
+           "STENCIL_BYTES_PER_ARC"]
 
 SOLVERS = ("pot", "highs", "clarabel")  # exact
 STENCIL_SOLVERS = {"stencil": 16, "stencil32": 32}
@@ -259,6 +260,41 @@ def resolve_solver(solver: str, n_cells: int) -> str:
     if solver == "auto":
         return "stencil" if n_cells > AUTO_STENCIL_ABOVE_CELLS else "pot"
     return solver
+
+
+#: Peak memory of the dense solvers per (source cell, target cell) pair, bytes, measured (peak RSS
+#: growth of one solve on random n x n problems, this machine): POT 41 (the float64 cost matrix, the
+#: dense plan ``ot.emd`` returns and its network simplex's arc arrays), HiGHS about 1000 and Clarabel
+#: about 1150 (the LP over all n x m variables); rounded up.
+DENSE_BYTES_PER_PAIR = {"pot": 48, "highs": 1100, "clarabel": 1300}
+#: Peak memory of the stencil solvers per arc (cell x neighbour), bytes: the arc arrays and OR-tools'
+#: graph (measured 121-141 on 50 x 50 and 100 x 100 random maps, 16 and 32 neighbours), rounded up.
+STENCIL_BYTES_PER_ARC = 200
+
+
+def ot_memory_bytes(n_cells: int, solver: str = "pot", mode: str = "full") -> int:
+    """Worst-case peak memory (bytes) of one :func:`transport_plan` on a grid of ``n_cells`` cells.
+
+    * Dense solvers (``"pot"``, ``"highs"``, ``"clarabel"``) work on the ``N_S x N_T`` pairs of the
+      cells holding mass. ``mode="full"``: any cell may hold mass in both maps, so
+      ``pairs <= n_cells**2``; ``mode="excess"``: a cell is in excess or in lack, never both, so
+      ``N_S + N_T <= n_cells`` and ``pairs <= floor(n_cells / 2) * ceil(n_cells / 2)`` (about
+      ``n_cells**2 / 4``). ``bytes = pairs * DENSE_BYTES_PER_PAIR[solver]`` (POT: 48, i.e. the
+      ``pairs * 8``-byte cost matrix and about five times as much again).
+    * Stencil solvers (``"stencil"``: 16 neighbours, ``"stencil32"``: 32) hold one arc per cell and
+      neighbour: ``bytes = n_cells * neighbours * STENCIL_BYTES_PER_ARC`` (200), whatever the mode.
+    * ``"auto"`` counts as the solver it resolves to on ``n_cells`` (:func:`resolve_solver`).
+
+    E.g. 200 x 200 cells: POT in excess mode 19.2 GB, in full mode 76.8 GB, the 16-neighbour stencil
+    0.13 GB. Raises ``ValueError`` for an unknown solver or mode.
+    """
+    check_solver(solver, mode)
+    n = int(n_cells)
+    solver = resolve_solver(solver, n)
+    if solver in STENCIL_SOLVERS:
+        return n * STENCIL_SOLVERS[solver] * STENCIL_BYTES_PER_ARC
+    pairs = n * n if mode == "full" else (n // 2) * (n - n // 2)
+    return pairs * DENSE_BYTES_PER_PAIR[solver]
 
 
 def stencil_vectors(neighbours: int = 16) -> np.ndarray:

@@ -102,6 +102,9 @@ class OursPlanner(Planner):
                              f"got {back_offsets_m!r}")
         self.back_offsets_m = tuple(float(b) for b in backs)
 
+    def ot_problems(self) -> list[tuple[str, str]]:
+        return [(self.solver, self.ot_mode)]
+
     def candidates(self, plan, delta_min: float, rng: np.random.Generator,
                    workspace_m=None) -> tuple[np.ndarray, np.ndarray]:
         """Sampled candidate sweeps ``(starts (C, 2), ends (C, 2))`` from the transport plan.

@@ -32,6 +32,7 @@ from planners.heightmap import Grid, HeightMap, Sweep
 from planners.metrics import DEFAULT_GRADE_TOLERANCE_M, DEFAULT_IOU_THRESHOLD_M, emd_mm, grade_errors, iou
 from sandsim.inits import InitialDistribution
 from sandsim.io import CsvAppender, atomic_save_npz, atomic_write_json
+from sandsim.limits import check_grid_size, check_memory
 from sandsim.tasks import Task
 from sandsim.world import World, WorldError
 
@@ -121,6 +122,10 @@ def build(cfg: DictConfig) -> Episode:
     size = _numbers(ws.size_m, "workspace.size_m")
     origin = _numbers(ws.get("origin_m", (0.0, 0.0)), "workspace.origin_m")
     resolution = _number(ws.resolution_m, "workspace.resolution_m")
+    try:  # e.g. workspace.resolution_m=1e-6: refused before any array exists
+        check_grid_size(size, resolution)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     try:
         grid = Grid.for_workspace(size, resolution, origin)
     except ValueError as exc:
@@ -147,6 +152,10 @@ def build(cfg: DictConfig) -> Episode:
     planner = _instantiate(cfg.planner, "planner")
     if not isinstance(planner, Planner):
         raise ConfigError(f"planner._target_ must build a planners.Planner, got {type(planner).__name__}")
+    try:  # a map too large for the memory its transport problems need (sandsim.limits)
+        check_memory(grid, size, resolution, planner)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     sweeps = cfg.get("sweeps")
     if sweeps is None:
         sweeps = getattr(task, "default_sweeps", None) or init.default_sweeps

@@ -139,6 +139,14 @@ BAD_INPUTS = [
     (["+task=level", "task.slope_deg=5"], "task.slope_deg=5.0 drives the plane"),
     (["+task=level", "task.slope_deg=-1"], "task.slope_deg must lie in [0, 90)"),
     (["+task=level", "metrics.grade_tolerance_m=0"], "metrics.grade_tolerance_m=0"),
+    (["+task=level", "backend=sim", "task.region_m=[0,0.6,0,0.5]"], "task.region_m=[0.0, 0.6, 0.0, 0.5] leaves"),
+    (["+task=level", "backend=sim", "task.slope_deg=5"], "allow at most 0.95 deg"),
+    # maps too large (sandsim.limits): more cells than any map may have, more memory than there is
+    (["+task=gather", "workspace.size_m=[1000,1000]", "workspace.resolution_m=0.001"],
+     "makes 1e+12 cells, more than the 1,000,000 a height map may have: use a coarser workspace.resolution_m"),
+    (["+task=level", "workspace.size_m=[4,4]", "workspace.resolution_m=0.005"],
+     "workspace.resolution_m=0.005 (800 x 800 = 640000 cells): the EMD metric (exact, POT on the excess and lack "
+     "maps) needs up to 4.92e+03 GB of memory"),
     # target images and arrays
     (["+task=image"], "task.path"),
     (["+task=image", "task.path=/nonexistent/x.png"], "no such file"),
@@ -177,6 +185,16 @@ BAD_INPUTS = [
     (["+task=gather", "backend=sim", "backend.solver.substep_hz=100"], "substep_hz >= 400"),
     (["+task=gather", "backend=sim", "volume_m3=0.2"], "volume_m3=0.2 needs"),
     (["+task=gather", "backend=sim", "workspace.resolution_m=0.004"], "workspace.resolution_m"),
+    (["+task=gather", "backend=sim", "workspace.resolution_m=0.005"],
+     "workspace.resolution_m=0.005 is finer than the particles and the camera allow: a cell must span 2 particle "
+     "diameters of material 'sand' (radius_m=0.0025: 0.01 m)"),
+    (["+task=gather", "backend=sim", "material=grit", "workspace.resolution_m=0.005"],
+     "the smallest allowed workspace.resolution_m is 0.01"),
+    (["+task=gather", "backend=sim", "backend.camera.width_px=40"],
+     "(15.00 mm each, backend.camera.width_px=40: 0.03 m); the smallest allowed workspace.resolution_m is 0.03"),
+    (["+task=gather", "backend=sim", "+backend.camera.view_m=0.3"], "not the whole workspace [0, 0.5] x [0, 0.5] m"),
+    (["+task=level", "backend=sim", "workspace.size_m=[1,1]", "volume_m3=5.5e-3"],
+     "spawns 50420 particles of material 'sand' (radius_m=0.0025) in columns up to 0.90 m, above backend.z_max_m=0.6"),
 ]
 
 
@@ -192,6 +210,7 @@ def test_bad_input_is_refused_in_one_line(tmp_path, bad_files, args, needle):
     assert needle in lines[0]
     for f in ("metrics.csv", "summary.json", "heightmaps.npz", "steps.jsonl", "failed.json", "trajectories"):
         assert not (out / f).exists()
+    assert not out.exists()  # not even Hydra's .hydra/ and log: a refused run leaves no run folder
 
 
 def test_the_catalogue_covers_every_kind_of_input():

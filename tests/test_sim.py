@@ -63,7 +63,7 @@ def test_unknown_material_rejected_with_options():
 
 def test_particles_larger_than_a_cell_rejected():
     cfg = _cfg("+task=gather", "workspace.resolution_m=0.004")
-    with pytest.raises(ConfigError, match="larger than a 4.0 mm height-map cell"):
+    with pytest.raises(ConfigError, match="workspace.resolution_m=0.004 is finer than the particles"):
         build(cfg)
 
 

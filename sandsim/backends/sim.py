@@ -80,6 +80,20 @@ class SimWorld(World):
         self._reset = False
         self.reset_info: dict = {}
 
+    def check_initial(self, init: InitialDistribution) -> None:
+        """Refuse, before the run, an initial distribution whose spawning columns rise above
+        ``z_max_m`` (e.g. 5.5 litres as one 10 cm pile on a 1 m table)."""
+        from sandsim.sim.spawn import spawn_top_m
+
+        r = self.material.radius_m
+        top = spawn_top_m(init, self.n_particles, r, self.grid.extent_m)
+        if top > self.scene.z_max_m:
+            widen = {"gaussian": "init.sigma_m", "uniform": None}.get(init.name, "init.pile_radius_m")
+            raise ValueError(f"volume_m3={self.volume_m3:g} with init={init.name} spawns {self.n_particles} particles of "
+                             f"material {self.material.name!r} (radius_m={r:g}) in columns up to {top:.2f} m, above "
+                             f"backend.z_max_m={self.scene.z_max_m:g}: use a smaller volume_m3"
+                             + (f" or wider piles ({widen})" if widen else ""))
+
     def reset(self, init: InitialDistribution) -> None:
         from sandsim.sim.solver import SimulationError
 

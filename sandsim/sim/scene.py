@@ -30,7 +30,8 @@ from sandsim.sim.materials import Material, load_material
 from sandsim.sim.solver import GranularSolver, SimulationError, SolverParams
 from sandsim.sim.spawn import lattice_capacity, spawn_from_profile
 
-__all__ = ["Scene", "SpatulaParams", "SimulationError", "sweep_tool_path"]
+__all__ = ["Scene", "SpatulaParams", "SimulationError", "sweep_tool_path", "check_resolution", "min_resolution_m",
+           "MIN_CELL_DIAMETERS", "MIN_CELL_PIXELS"]
 
 
 @dataclass
@@ -99,6 +100,41 @@ def sweep_tool_path(sweep: Sweep, spatula: SpatulaParams, top_z_m: float, walls_
     return t, pos, np.full(4, yaw)
 
 
+#: A height-map cell must be at least this many particle diameters wide (a cell narrower than two
+#: grains measures single grains, not a surface) ...
+MIN_CELL_DIAMETERS = 2.0
+#: ... and at least this many camera pixels at the table (a cell's height from fewer points is noise).
+MIN_CELL_PIXELS = 2.0
+
+
+def min_resolution_m(material: Material, camera: DepthCamera) -> float:
+    """The finest ``workspace.resolution_m`` the simulator measures: ``max(MIN_CELL_DIAMETERS * 2 r,
+    MIN_CELL_PIXELS * camera pixel at the table)`` (sand: 1 cm; the default camera over a 1 m table,
+    3.75 mm pixels: 7.5 mm)."""
+    return max(MIN_CELL_DIAMETERS * material.diameter_m, MIN_CELL_PIXELS * camera.pixel_m)
+
+
+def check_resolution(grid: Grid, material: Material, camera: DepthCamera) -> None:
+    """Raise ``ValueError`` (naming the settings) when the map's cells are finer than the particles and
+    the camera resolve (:func:`min_resolution_m`) or the camera does not see the whole workspace."""
+    res, finest = grid.resolution_m, min_resolution_m(material, camera)
+    if res < finest - 1e-12:
+        raise ValueError(
+            f"workspace.resolution_m={res:g} is finer than the particles and the camera allow: a cell must span "
+            f"{MIN_CELL_DIAMETERS:g} particle diameters of material {material.name!r} (radius_m={material.radius_m:g}: "
+            f"{MIN_CELL_DIAMETERS * material.diameter_m:g} m) and {MIN_CELL_PIXELS:g} camera pixels at the table "
+            f"({camera.pixel_m * 1e3:.2f} mm each, backend.camera.width_px={camera.shape[1]}: "
+            f"{MIN_CELL_PIXELS * camera.pixel_m:.3g} m); the smallest allowed workspace.resolution_m is {finest:.3g}")
+    x0, x1, y0, y1 = grid.extent_m
+    half_x, half_y = camera.view_m / 2, camera.view_m * camera.shape[0] / camera.shape[1] / 2
+    cx, cy = camera.centre_m
+    if cx - half_x > x0 + 1e-9 or cx + half_x < x1 - 1e-9 or cy - half_y > y0 + 1e-9 or cy + half_y < y1 - 1e-9:
+        raise ValueError(
+            f"the camera sees [{cx - half_x:.3g}, {cx + half_x:.3g}] x [{cy - half_y:.3g}, {cy + half_y:.3g}] m of the "
+            f"table, not the whole workspace [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m: leave backend.camera.view_m and "
+            f"backend.camera.centre_m unset (the camera then covers 1.2 x the workspace) or widen the view")
+
+
 class Scene:
     """A granular scene over the workspace ``grid`` (see the module docstring).
 
@@ -128,15 +164,12 @@ class Scene:
         self.spatula = spatula or SpatulaParams()
         self.spatula.validate()
         x0, x1, y0, y1 = self.grid.extent_m
-        if self.material.diameter_m > self.grid.resolution_m:
-            raise ValueError(f"material {self.material.name!r}: particles of {self.material.diameter_m * 1e3:.1f} mm "
-                             f"diameter are larger than a {self.grid.resolution_m * 1e3:.1f} mm height-map cell "
-                             f"(workspace.resolution_m); use smaller particles or a coarser map")
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        self.camera = camera or DepthCamera((cx, cy), view_m=1.2 * max(x1 - x0, y1 - y0))
+        check_resolution(self.grid, self.material, self.camera)
         self.walls = bool(walls)
         self.z_max_m = float(z_max_m)
         self.solver = GranularSolver(self.material, self.params, (x0, x1, y0, y1, self.z_max_m), self.walls, arch)
-        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-        self.camera = camera or DepthCamera((cx, cy), view_m=1.2 * max(x1 - x0, y1 - y0))
         self.camera_frames = int(camera_frames)
         self.fuser_kwargs = {"outlier_m": None, **(fuser or {})}
         self._fuser = None

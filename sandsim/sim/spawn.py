@@ -16,7 +16,7 @@ import numpy as np
 from planners.heightmap import Grid
 
 __all__ = ["LATTICE_SPACING_D", "LAYER_SPACING_D", "JITTER_D", "spawn_from_profile", "spawn_cylinder",
-           "lattice_capacity"]
+           "lattice_capacity", "spawn_top_m"]
 
 LATTICE_SPACING_D = 1.5
 LAYER_SPACING_D = 1.0
@@ -76,15 +76,28 @@ def spawn_from_profile(init, n_particles: int, radius_m: float, region_m, rng, z
 
     Raises ``ValueError`` when the columns would rise above ``z_max_m``.
     """
-    grid, s = _sites(*region_m, radius_m)
-    profile = init.heightmap(grid, 1.0, supersample).heights_m
-    counts = _round_counts(profile, int(n_particles))
-    top = (counts.max() - 1) * LAYER_SPACING_D * 2 * radius_m + 2 * radius_m
+    grid, counts, top = _profile_columns(init, n_particles, radius_m, region_m, supersample)
     if top > z_max_m:
         raise ValueError(f"{n_particles} particles of radius {radius_m * 1e3:.2f} mm stacked after init={init.name} "
                          f"would reach {top:.2f} m, above the domain's {z_max_m:.2f} m: fewer particles, a smaller "
                          f"volume_m3 or larger particles")
     return _columns(counts, grid, radius_m, rng)
+
+
+def _profile_columns(init, n_particles: int, radius_m: float, region_m, supersample: int = 4):
+    """The spawning lattice, its per-column particle counts after ``init``'s profile, and the top of
+    the tallest column (m): ``(grid, counts, top_m)``."""
+    grid, _ = _sites(*region_m, radius_m)
+    profile = init.heightmap(grid, 1.0, supersample).heights_m
+    counts = _round_counts(profile, int(n_particles))
+    top = (counts.max() - 1) * LAYER_SPACING_D * 2 * radius_m + 2 * radius_m
+    return grid, counts, float(top)
+
+
+def spawn_top_m(init, n_particles: int, radius_m: float, region_m, supersample: int = 4) -> float:
+    """Height (m) of the tallest spawning column of ``n_particles`` after ``init`` in ``region_m``
+    (the loose lattice, about 2.6 times the settled pile's height): the check before a run."""
+    return _profile_columns(init, n_particles, radius_m, region_m, supersample)[2]
 
 
 def spawn_cylinder(centre_m, radius_m: float, n_particles: int, particle_radius_m: float, rng,

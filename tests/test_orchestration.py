@@ -126,6 +126,22 @@ def test_presets_expand_to_the_papers_grids():
     assert budgets[("letter", "blob1")] == 50
 
 
+def test_sim_1m_preset_holds_50k_particles_and_passes_its_checks():
+    """``+experiment=sim_1m``: levelling at 1 m x 1 m on the simulator with at least 50 000 particles
+    (issue 13); blob4 and gaussian spawn below z_max_m, the camera sees the whole table."""
+    grid = _grid("sim_1m")
+    assert len(grid) == 2 * 3 * 5
+    for init in ("blob4", "gaussian"):
+        ep = build(_compose(["+experiment=sim_1m", f"init={init}", "progress=false"]))
+        try:
+            assert ep.meta["task"] == "level" and ep.meta["backend"] == "sim"
+            assert ep.grid.shape == (50, 50) and ep.world.n_particles == 50420 >= 50_000
+            cam = ep.world.scene.camera
+            assert cam.view_m == pytest.approx(1.2) and cam.centre_m == (0.5, 0.5)
+        finally:
+            ep.world.close()
+
+
 def test_materials_preset_runs_the_nominal_targets_on_every_material():
     grid = _grid("materials")
     assert len(grid) == 6 * 4 * 3 * 3                # targets x materials x planners x seeds

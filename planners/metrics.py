@@ -1,8 +1,11 @@
 """Episode metrics: EMD (W1, in mm) and IoU of occupancy masks (paper Sec. IV-E).
 
 * ``emd_mm``: W1 between the normalised current and target maps with Euclidean ground cost in metres
-  (eq. 4 with p = 1), reported in millimetres. It is solved exactly on the excess/lack pair, which
-  for a metric cost equals the full problem's optimum (see :mod:`planners.ot`).
+  (eq. 4 with p = 1), reported in millimetres. It is solved on the excess/lack pair, which for a
+  metric cost equals the full problem's optimum (see :mod:`planners.ot`): exactly (POT) on maps of up
+  to ``METRIC_EXACT_MAX_CELLS`` cells (50 x 50; the paper's 25 x 25 included), with the 32-neighbour
+  stencil flow above (an upper bound at most 1.29 % above W1, 0.01-0.2 % measured; an exact dense
+  solve needs ~48 bytes per cell pair, 19 GB at 200 x 200).
 * ``iou``: intersection over union of the occupancy masks ``h > iou_threshold_m`` of the current and
   target maps. The default threshold, 2 mm, is about a quarter of a sand grain's diameter in the
   default scene: a cell counts as occupied once material lies in it, however thin.
@@ -19,14 +22,24 @@ import numpy as np
 from planners.heightmap import HeightMap
 from planners.ot import emd_m
 
-__all__ = ["emd_mm", "iou", "grade_errors", "DEFAULT_IOU_THRESHOLD_M", "DEFAULT_GRADE_TOLERANCE_M"]
+__all__ = ["emd_mm", "iou", "grade_errors", "metric_solver", "DEFAULT_IOU_THRESHOLD_M",
+           "DEFAULT_GRADE_TOLERANCE_M", "METRIC_EXACT_MAX_CELLS"]
 
 DEFAULT_IOU_THRESHOLD_M = 0.002
 DEFAULT_GRADE_TOLERANCE_M = 0.01
+#: The EMD metric is exact (POT) on maps of at most this many cells, the 32-neighbour stencil above.
+METRIC_EXACT_MAX_CELLS = 2500
 
 
-def emd_mm(current: HeightMap, target: HeightMap, solver: str = "pot") -> float:
-    """Earth mover's distance W1(h~_S, h~_T) in millimetres."""
+def metric_solver(n_cells: int) -> str:
+    """The solver the EMD metric uses on a map of ``n_cells`` cells (see the module docstring)."""
+    return "pot" if n_cells <= METRIC_EXACT_MAX_CELLS else "stencil32"
+
+
+def emd_mm(current: HeightMap, target: HeightMap, solver: str | None = None) -> float:
+    """Earth mover's distance W1(h~_S, h~_T) in millimetres (``solver=None``: :func:`metric_solver`)."""
+    if solver is None:
+        solver = metric_solver(current.grid.n_cells)
     return 1000.0 * emd_m(current, target, solver=solver)
 
 

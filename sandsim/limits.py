@@ -3,7 +3,8 @@ transport problems need.
 
 * :func:`check_grid_size`: at most :data:`MAX_GRID_CELLS` cells (1000 x 1000), whatever the memory.
 * :func:`check_memory`: the worst-case peak memory of one planning step and of the episode's EMD
-  metric (:func:`planners.ot.ot_memory_bytes`; the metric is exact: POT on the excess and lack maps)
+  metric (:func:`planners.ot.ot_memory_bytes`; the metric's solver is
+  :func:`planners.metrics.metric_solver`: exact POT up to 50 x 50 cells, the 32-neighbour stencil above)
   must fit the memory available: the environment variable ``SANDSIM_MEMORY_LIMIT_GB`` when set (a cap,
   e.g. a cluster job's share), else ``MemAvailable`` of ``/proc/meminfo``; where neither can be read
   the check is skipped.
@@ -19,6 +20,7 @@ import math
 import os
 
 from planners.heightmap import Grid
+from planners.metrics import metric_solver
 from planners.ot import ot_memory_bytes
 
 __all__ = ["MAX_GRID_CELLS", "MEMORY_ENV", "available_memory_bytes", "check_grid_size", "check_memory"]
@@ -27,8 +29,6 @@ __all__ = ["MAX_GRID_CELLS", "MEMORY_ENV", "available_memory_bytes", "check_grid
 MAX_GRID_CELLS = 1_000_000
 #: Environment variable capping the memory the check allows, in GB (10^9 bytes).
 MEMORY_ENV = "SANDSIM_MEMORY_LIMIT_GB"
-#: The memory check's answer for the EMD metric: exact W1 with POT on the excess and lack maps.
-METRIC_PROBLEM = ("pot", "excess")
 
 
 def available_memory_bytes() -> tuple[int | None, str]:
@@ -100,13 +100,14 @@ def check_memory(grid: Grid, size_m, resolution_m: float, planner) -> None:
         return
     n = grid.n_cells
     where = _where(size_m, resolution_m, grid)
-    metric = ot_memory_bytes(n, *METRIC_PROBLEM)
+    metric = ot_memory_bytes(n, metric_solver(n), "excess")
     if metric > available:
-        # the largest grid whose metric fits: floor(n/2) * ceil(n/2) * bytes <= available
-        per_pair = metric / max((n // 2) * (n - n // 2), 1)
-        n_max = int(2 * math.sqrt(available / per_pair))
+        # the largest grid whose metric fits: the stencil's need is linear in the cells; the dense
+        # one grows with floor(n/2) * ceil(n/2) cell pairs
+        n_max = int(n * available / metric) if metric_solver(n) != "pot" else \
+            int(2 * math.sqrt(available / (metric / max((n // 2) * (n - n // 2), 1))))
         res_min = math.sqrt(float(size_m[0])) * math.sqrt(float(size_m[1])) / math.sqrt(max(n_max, 1))
-        raise ValueError(f"{where}: the EMD metric (exact, POT on the excess and lack maps) needs up to "
+        raise ValueError(f"{where}: the EMD metric ({metric_solver(n)} on the excess and lack maps) needs up to "
                          f"{_gb(metric)} of memory there, more than the {_gb(available)} available ({source}); "
                          f"at most {n_max} cells fit: use a coarser workspace.resolution_m "
                          f"(>= {_round_up(res_min)} for this size) or a smaller workspace.size_m")

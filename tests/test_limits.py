@@ -60,9 +60,16 @@ def test_dense_solver_on_200_by_200_refused_stencil_accepted(monkeypatch):
     assert build(_cfg(*big, "planner=max_ot", "planner.solver=stencil")).grid.shape == (200, 200)
     assert build(_cfg(*big, "planner.solver=auto")).grid.shape == (200, 200)
     assert build(_cfg(*big, "planner=ours")).grid.shape == (200, 200)  # pot in excess mode: 19.2 GB
-    monkeypatch.setenv(MEMORY_ENV, "8")  # now the exact EMD metric alone is too large
-    with pytest.raises(ConfigError, match=r"the EMD metric .* needs up to 19.2 GB .* at most 25819 cells fit: "
-                                          r"use a coarser workspace.resolution_m \(>= 0.013 for this size\)"):
+    monkeypatch.setenv(MEMORY_ENV, "8")  # OURS's exact solve (19.2 GB) no longer fits; the stencil does
+    with pytest.raises(ConfigError, match=r"planner.solver=pot \(excess mode"):
+        build(_cfg(*big, "planner=ours"))
+    assert build(_cfg(*big, "planner=ours", "planner.solver=stencil")).grid.shape == (200, 200)
+    # the EMD metric above 50 x 50 is the 32-neighbour stencil: linear in the cells
+    metric = ot_memory_bytes(40000, "stencil32", "excess")
+    fits = int(40000 * 0.1e9 / metric)
+    monkeypatch.setenv(MEMORY_ENV, "0.1")
+    with pytest.raises(ConfigError, match=rf"the EMD metric \(stencil32 on the excess and lack maps\) needs up to "
+                                          rf".* at most {fits} cells fit: use a coarser workspace.resolution_m"):
         build(_cfg(*big, "planner.solver=stencil"))
 
 

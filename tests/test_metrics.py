@@ -59,3 +59,16 @@ def test_iou_edge_cases(grid):
         iou(ha, hb, threshold_m=-0.001)
     with pytest.raises(ValueError, match="different grids"):
         iou(ha, HeightMap(np.zeros((3, 3)), Grid((3, 3), 0.02)))
+
+
+def test_emd_metric_exact_up_to_50_by_50_and_the_stencil_above():
+    from planners.metrics import METRIC_EXACT_MAX_CELLS, metric_solver
+    from planners.ot import STENCIL_WORST_CASE_ERROR
+
+    assert metric_solver(METRIC_EXACT_MAX_CELLS) == "pot" and metric_solver(METRIC_EXACT_MAX_CELLS + 1) == "stencil32"
+    rng = np.random.default_rng(2)
+    grid = Grid((60, 55), 0.01)
+    a, b = (HeightMap(rng.random(grid.shape) * (rng.random(grid.shape) > 0.3) * 0.01, grid) for _ in range(2))
+    exact, default = emd_mm(a, b, solver="pot"), emd_mm(a, b)
+    assert default == emd_mm(a, b, solver="stencil32")
+    assert exact <= default <= exact * (1 + STENCIL_WORST_CASE_ERROR[32])

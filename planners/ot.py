@@ -254,9 +254,10 @@ _STENCIL_L = {16: 2, 32: 3}
 AUTO_STENCIL_ABOVE_CELLS = 2500
 _SUPPLY_UNITS = 1_000_000    # integer mass units of the moved mass (an integral flow decomposes exactly)
 _COST_UNITS = 1_000          # cost scaling: integer cost units per cell length
-#: ``stencil_flow(engine="auto")`` uses POT's network simplex up to this many cells and OR-tools'
-#: cost scaling above (benchmarks/RESULTS.md, "Fast W1 solver").
+#: ``stencil_flow(engine="auto")`` uses POT's network simplex up to this many cells ...
 SIMPLEX_MAX_CELLS = 100 * 100
+#: ... and above it when the mass travels at least this many cells on average (cost scaling below).
+SIMPLEX_MIN_MEAN_CELLS = 4.0
 
 
 def resolve_solver(solver: str, n_cells: int) -> str:
@@ -344,14 +345,18 @@ def stencil_flow(excess: np.ndarray, lack: np.ndarray, shape: tuple[int, int], n
 
     ``engine``: ``"simplex"`` (POT's network simplex, :func:`_flow_network_simplex`), ``"cost_scaling"``
     (OR-tools' ``SimpleMinCostFlow``, :func:`_flow_cost_scaling`) or ``"auto"``: the simplex up to
-    ``SIMPLEX_MAX_CELLS`` cells, cost scaling above (the faster one at each size, measured in
-    benchmarks/RESULTS.md, "Fast W1 solver"). Both return an optimal flow of the same problem.
+    ``SIMPLEX_MAX_CELLS`` cells; above, the simplex when the mass travels far (mean transport distance
+    of at least ``SIMPLEX_MIN_MEAN_CELLS`` cells, estimated by :func:`coarse_mean_distance_cells`) and
+    cost scaling when it moves locally, the faster engine in each case (benchmarks/RESULTS.md, "Fast
+    W1 solver": at 200 x 200, 2.8 s against 22.4 s from a blob to a level map, 8.9 s against 12.8 s
+    between random maps). Both return an optimal flow of the same problem.
 
     Returns ``(tails, heads, flow_units, supply_units, demand_units)``: the arcs carrying flow (cell
     indices) with their integer flows, and the integer masses ``excess`` and ``lack`` were rounded to
     (``_SUPPLY_UNITS`` in all; a unit is ``excess.sum() / _SUPPLY_UNITS``)."""
     if engine == "auto":
-        engine = "simplex" if excess.size <= SIMPLEX_MAX_CELLS else "cost_scaling"
+        far = excess.size <= SIMPLEX_MAX_CELLS or coarse_mean_distance_cells(excess, lack, shape) >= SIMPLEX_MIN_MEAN_CELLS
+        engine = "simplex" if far else "cost_scaling"
     if engine not in ("simplex", "cost_scaling"):
         raise ValueError(f"unknown stencil flow engine {engine!r}; valid: auto, simplex, cost_scaling")
     supply = _integer_masses(excess, _SUPPLY_UNITS)
@@ -363,6 +368,34 @@ def stencil_flow(excess: np.ndarray, lack: np.ndarray, shape: tuple[int, int], n
     if not np.array_equal(net, (supply - demand).astype(float)):
         raise RuntimeError(f"the stencil flow ({engine}) does not conserve mass")
     return t_, h_, flows, supply, demand
+
+
+def coarse_mean_distance_cells(excess: np.ndarray, lack: np.ndarray, shape: tuple[int, int],
+                               coarse_cells: int = 25) -> float:
+    """An estimate of how far the mass travels, in cells: ``W1(E_c, L_c) / (m h)`` with ``E_c``, ``L_c``
+    the excess and lack maps summed over blocks of ``b x b`` cells (``b = ceil(max(shape) /
+    coarse_cells)``), ``W1`` solved exactly (POT) between the blocks' centres, ``m`` the fine moved
+    mass and ``h`` the fine cell (= 1 here). Excess and lack that lie side by side cancel within a
+    block, so the estimate is small for local rearrangements and close to the true mean distance for
+    long-range transport. About 10 ms at 25 x 25 blocks."""
+    import ot
+
+    nx, ny = shape
+    b = max(1, -(-max(nx, ny) // coarse_cells))
+    ii, jj = np.divmod(np.arange(excess.size), ny)
+    block = (ii // b) * (-(-ny // b)) + (jj // b)
+    n_blocks = int(block.max()) + 1
+    ce, cl = np.bincount(block, excess, n_blocks), np.bincount(block, lack, n_blocks)
+    net_e, net_l = np.maximum(ce - cl, 0.0), np.maximum(cl - ce, 0.0)
+    moved = float(excess.sum())
+    if moved <= 0 or net_e.sum() <= 0:
+        return 0.0
+    centres = np.stack([np.bincount(block, ii, n_blocks), np.bincount(block, jj, n_blocks)], axis=1)
+    centres /= np.maximum(np.bincount(block, minlength=n_blocks), 1)[:, None]
+    src, tgt = np.flatnonzero(net_e > 0), np.flatnonzero(net_l > 0)
+    cost = _cost_matrix(centres[src], centres[tgt])
+    w1 = ot.emd2(net_e[src] / net_e.sum(), net_l[tgt] / net_l.sum(), cost, numItermax=1_000_000) * net_e.sum()
+    return float(w1 / moved)
 
 
 def _flow_network_simplex(tails, heads, lengths, supply, demand):

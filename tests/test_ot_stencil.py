@@ -176,3 +176,19 @@ def test_both_flow_engines_find_the_same_optimum(neighbours):
     assert costs["simplex"] <= costs["cost_scaling"] * (1 + 1e-9)  # the simplex uses the exact lengths
     with pytest.raises(ValueError, match="valid: auto, simplex, cost_scaling"):
         stencil_flow(ex, lk, grid.shape, neighbours, engine="lemon")
+
+
+def test_coarse_mean_distance_tells_local_from_far_transport():
+    """``engine="auto"`` picks the flow engine by this estimate above 100 x 100 cells."""
+    from planners.ot import coarse_mean_distance_cells
+
+    rng = np.random.default_rng(4)
+    grid = Grid((120, 120), 0.01)
+    a, b = random_map(grid, rng).normalised(), random_map(grid, rng).normalised()
+    local = coarse_mean_distance_cells(np.maximum(a - b, 0), np.maximum(b - a, 0), grid.shape)
+    blob = np.zeros(grid.shape)
+    blob[10:20, 10:20] = 1.0
+    far = coarse_mean_distance_cells(blob.ravel() / blob.sum(), np.full(grid.n_cells, 1 / grid.n_cells), grid.shape)
+    assert local < 4 <= far
+    # a 10 x 10 square spread over the 120 x 120 map: the true mean distance is about 60 cells
+    assert 40 < far < 90

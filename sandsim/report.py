@@ -242,6 +242,9 @@ def check_consistent(records: list[RunRecord]) -> None:
             continue
         c = comparable_config(r.config)
         shared = {k: v for k, v in c.items() if k not in AXES}
+        if isinstance(shared.get("backend"), dict) and "material" in shared["backend"]:
+            # the simulator's copy of the material (backend.material: ${material}) is the material axis
+            shared["backend"] = {k: v for k, v in shared["backend"].items() if k != "material"}
         groups.setdefault("the shared settings", {}).setdefault("", []).append((shared, r.name))
         for axis in ("planner", "init", "task", "material"):
             node = dict(c.get(axis) or {})

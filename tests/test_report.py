@@ -214,6 +214,18 @@ def test_runs_csv_rows_rerun_their_episode(material_grid):
     assert s["material"] == "grit" and s["task"] == "letter_E"
 
 
+def test_simulator_runs_group_by_material_although_the_backend_copies_it(material_grid, tmp_path):
+    """backend=sim holds its own copy of the material (backend.material: ${material}); that copy is the
+    material axis, not a shared setting that differs."""
+    d = _copy(material_grid, tmp_path)
+    for f in d.glob("*/summary.json"):
+        s = json.loads(f.read_text())
+        s["config"]["backend"]["material"] = dict(s["config"]["material"])
+        f.write_text(json.dumps(s))
+    res = write_report(d)
+    assert {t.key for t in res["tables"]} == {"material_sand", "material_grit"}
+
+
 def test_report_refuses_a_material_mixed_with_another_setting(material_grid, tmp_path):
     d = _copy(material_grid, tmp_path)
     one = sorted(d.glob("*grit*/summary.json"))[0]

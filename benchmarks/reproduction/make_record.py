@@ -28,7 +28,7 @@ import re
 import shutil
 import subprocess
 import sys
-from datetime import datetime
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -68,21 +68,37 @@ def _study_commit(study: Path) -> str:
     return f.read_text().strip() if f.is_file() else _git("rev-parse", "--short", "HEAD")
 
 
-def _times(study: Path) -> dict[str, tuple[datetime, datetime | None]]:
-    out: dict[str, list] = {}
+def _times(study: Path) -> dict[str, tuple[float | None, int]]:
+    """Per preset: ``(wall seconds, segments)``. Each ``start`` line of ``study.log`` opens a segment
+    that its ``end`` line closes; a segment cut short (another ``start`` follows: the study was
+    interrupted and resumed) ends at the last ``summary.json`` written in it. The wall time is the sum
+    of the segments, so time the study was not running is not counted."""
+    events: dict[str, list] = {}
     log = study / "study.log"
     if not log.is_file():
         return {}
     for line in log.read_text().splitlines():
         m = re.match(r"== (\S+) (start|end) (\S+)", line)
         if m:
-            t = datetime.strptime(m.group(3), "%Y-%m-%dT%H:%M:%SZ")
-            entry = out.setdefault(m.group(1), [None, None])
-            if m.group(2) == "start" and entry[0] is None:
-                entry[0] = t                      # the first start (a resumed preset keeps it)
-            elif m.group(2) == "end":
-                entry[1] = t
-    return {k: (v[0], v[1]) for k, v in out.items()}
+            t = datetime.strptime(m.group(3), "%Y-%m-%dT%H:%M:%SZ").replace(tzinfo=timezone.utc).timestamp()
+            events.setdefault(m.group(1), []).append((m.group(2), t))
+    out = {}
+    for preset, evs in events.items():
+        done = sorted(f.stat().st_mtime for f in (study / preset).glob("*/summary.json"))
+        total, segments, open_at = 0.0, 0, None
+        for kind, t in evs + [("start", float("inf"))]:
+            if kind == "start":
+                if open_at is not None:  # interrupted: up to its last finished episode
+                    last = [x for x in done if open_at <= x < t]
+                    total += (last[-1] - open_at) if last else 0.0
+                    segments += 1
+                open_at = None if t == float("inf") else t
+            elif open_at is not None:
+                total += t - open_at
+                segments += 1
+                open_at = None
+        out[preset] = (total if segments else None, segments)
+    return out
 
 
 def _verdict_rows(table, lowest_of=(SHIPPED,) + BASELINES) -> list[tuple[str, str, dict]]:
@@ -202,11 +218,11 @@ def build(study: Path, record: Path, machine_note: str = "") -> str:
     for preset in PRESETS:
         if preset not in walls:
             continue
-        start, end = times.get(preset, (None, None))
-        span = (end - start).total_seconds() if start and end else None
+        span, segments = times.get(preset, (None, 0))
         total += span or 0.0
         v = walls[preset]
-        time_lines.append(f"| {preset} | {len(v)} | {'-' if span is None else f'{span / 60:.1f} min'} | "
+        time_lines.append(f"| {preset} | {len(v)} | {'-' if span is None else f'{span / 60:.1f} min'}"
+                          f"{f' ({segments} runs of the script)' if segments > 1 else ''} | "
                           f"{np.median(v):.1f} / {max(v):.1f} |" if v else f"| {preset} | 0 | - | - |")
     commit = _study_commit(study)
     diagnosis = record / "diagnosis.md"

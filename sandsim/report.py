@@ -309,6 +309,7 @@ class Table:
     planners: list[str]
     cells: dict            # (row, column) -> stats; column "initial" or a planner name
     iou: dict              # (row, planner) -> median final IoU
+    grading: dict = field(default_factory=dict)  # (row, planner) -> medians of the grading metrics (level)
 
 
 def _planner_order(names) -> list[str]:
@@ -384,7 +385,7 @@ def build_tables(records: list[RunRecord]) -> list[Table]:
         else:
             rows = _row_order({row_of(r) for r in runs})
         planners = _planner_order({r.key("planner") for r in runs})
-        cells, iou = {}, {}
+        cells, iou, grading = {}, {}, {}
         for row in rows:
             in_row = [r for r in runs if row_of(r) == row]
             starts = {}
@@ -395,7 +396,18 @@ def build_tables(records: list[RunRecord]) -> list[Table]:
                 mine = [r for r in in_row if r.key("planner") == p]
                 cells[(row, p)] = stats(r.key("final_emd_mm") for r in mine)
                 iou[(row, p)] = stats(r.key("final_iou") for r in mine)["median"]
-        tables.append(Table(key, title, rows, planners, cells, iou))
+                graded = [r for r in mine if r.key("final_rms_mm") is not None and r.key("initial_rms_mm")]
+                if graded and all(r.key("task") == "level" for r in graded):
+                    grading[(row, p)] = {
+                        "n": len(graded),
+                        "initial_rms_mm": float(np.median([r.key("initial_rms_mm") for r in graded])),
+                        "final_rms_mm": float(np.median([r.key("final_rms_mm") for r in graded])),
+                        "rms_reduction": float(np.median([1 - r.key("final_rms_mm") / r.key("initial_rms_mm")
+                                                          for r in graded])),
+                        "final_max_abs_mm": float(np.median([r.key("final_max_abs_mm") for r in graded])),
+                        "final_within_tol": float(np.median([r.key("final_within_tol") for r in graded])),
+                        "tolerance_m": graded[0].key("grade_tolerance_m")}
+        tables.append(Table(key, title, rows, planners, cells, iou, grading))
     return tables
 
 
@@ -448,6 +460,32 @@ def paper_markdown(t: Table) -> str:
               "Only medians are compared: the paper's 5 %/95 % brackets do not bracket its medians "
               "(e.g. Table I, 1-blob: INITIAL 2.9 [10.6, 23.1]), so they cannot be read as its spread. "
               "OURS (paper) is compared with the paper's OURS column."]
+    return "\n".join(lines) + "\n"
+
+
+def grading_markdown(t: Table) -> str:
+    """The grading metrics of a levelling table (issue 13): per row and planner, medians over the runs
+    of the RMS height error before and after, its reduction ``1 - RMS_final / RMS_initial`` (the median
+    of the runs' reductions), the largest absolute error and the fraction of cells within tolerance."""
+    if not t.grading:
+        return ""
+    tol = sorted({g["tolerance_m"] for g in t.grading.values() if g["tolerance_m"] is not None})
+    lines = [f"#### {t.title.split(',')[0]}: grading (medians over the runs)", "",
+             "| | planner | n | RMS mm initial -> final | RMS reduction | max abs mm final | "
+             f"within {', '.join(f'{x * 100:g} cm' for x in tol) or 'tolerance'} final |",
+             "|---|---|---|---|---|---|---|"]
+    for row in t.rows:
+        best = max((g["rms_reduction"] for (r, _), g in t.grading.items() if r == row), default=None)
+        for p in t.planners:
+            g = t.grading.get((row, p))
+            if g is None:
+                continue
+            red = f"{100 * g['rms_reduction']:.1f} %"
+            if best is not None and g["rms_reduction"] == best:
+                red = f"**{red}**"
+            lines.append(f"| **{INIT_LABELS.get(row, row)}** | {PLANNER_LABELS.get(p, p.upper())} | {g['n']} | "
+                         f"{g['initial_rms_mm']:.2f} -> {g['final_rms_mm']:.2f} | {red} | "
+                         f"{g['final_max_abs_mm']:.1f} | {g['final_within_tol']:.3f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -680,6 +718,8 @@ def report_markdown(root: Path, records: list[RunRecord], tables: list[Table], f
              "(n=k): the cell has fewer runs than the fullest cell of its table.", ""]
     for t in tables:
         lines += [table_markdown(t), ""]
+        if t.grading:
+            lines += [grading_markdown(t), ""]
         vs_paper = paper_markdown(t) if len(_materials(records)) <= 1 else ""
         if vs_paper:
             lines += [vs_paper, ""]

@@ -267,3 +267,20 @@ def test_the_reproduction_record_builds_from_a_study_folder(grid, tmp_path):
     assert "| yes | `table1`: Table I, 1-blob: lowest median final EMD OURS" in text or "| **no** | `table1`: Table I" in text
     assert "OURS ratio" in text and "repose floor" in text and "10.0 min" in text
     assert "Not run yet" in text                           # table2, letters, materials are missing
+
+
+def test_report_shows_the_grading_metrics_of_a_levelling_grid(tmp_path):
+    """+task=level runs get a grading table: medians of RMS before/after, its reduction, max, within."""
+    sweep = tmp_path / "level"
+    r = _cli("-m", "+task=level", "init=blob4", "planner=ours,diff_map", "seed=0,1", "backend=push_model",
+             "workspace.size_m=[1,1]", "volume_m3=4e-3", "sweeps=2", "progress=false", "rerun.enabled=false",
+             f"hydra.sweep.dir={sweep}")
+    assert r.returncode == 0, r.stdout + r.stderr
+    md = write_report(sweep)["markdown"]
+    assert "#### Task level: grading (medians over the runs)" in md and "within 1 cm final" in md
+    for planner, label in (("ours", "OURS"), ("diff_map", "DIFF-MAP")):
+        runs = [s for s in _summaries(sweep) if s["planner"] == planner]
+        red = np.median([1 - s["final_rms_mm"] / s["initial_rms_mm"] for s in runs])
+        final = np.median([s["final_rms_mm"] for s in runs])
+        line = next(ln for ln in md.splitlines() if ln.startswith(f"| **4-blobs** | {label} |"))
+        assert f"-> {final:.2f} |" in line and f"{100 * red:.1f} %" in line

@@ -44,9 +44,9 @@ def score_sweeps(starts_m: np.ndarray, ends_m: np.ndarray, width_m: float, src_x
     """Proxy scores ``g(T, a)`` of ``C`` sweeps (``starts_m``, ``ends_m``: ``(C, 2)``) against the
     ``E`` transport edges (``src_xy_m``, ``tgt_xy_m``: ``(E, 2)``, ``mass``: ``(E,)``). Returns ``(C,)``.
 
-    Up to ``DENSE_SCORE_MAX_PAIRS`` pairs ``C * E`` this is one ``C x E`` array; above, each candidate
-    is scored against the edges whose source lies in its footprint's bounding box (the others add 0),
-    which gives the same scores up to the order of the floating-point sum."""
+    Up to ``DENSE_SCORE_MAX_PAIRS`` pairs ``C * E`` this is one ``C x E`` array; above, the candidates
+    that share a start are scored against the edges whose source lies in their footprints' bounding
+    box (the others add 0), which gives the same scores up to the order of the floating-point sum."""
     if starts_m.shape[0] * src_xy_m.shape[0] <= DENSE_SCORE_MAX_PAIRS:
         return _score_dense(starts_m, ends_m, width_m, src_xy_m, tgt_xy_m, mass, alpha_plus, alpha_minus)
     order = np.argsort(src_xy_m[:, 0], kind="stable")
@@ -54,15 +54,20 @@ def score_sweeps(starts_m: np.ndarray, ends_m: np.ndarray, width_m: float, src_x
     pad = width_m / 2 + 1e-6
     lo = np.minimum(starts_m, ends_m) - pad
     hi = np.maximum(starts_m, ends_m) + pad
-    first = np.searchsorted(sx, lo[:, 0], side="left")
-    last = np.searchsorted(sx, hi[:, 0], side="right")
+    # Candidates sharing a start (one sampled edge and back-off, several ends) are scored together
+    # against the edges in the union of their boxes: a few dense blocks instead of one per candidate.
+    _, group = np.unique(starts_m, axis=0, return_inverse=True)
+    group = group.ravel()
     scores = np.zeros(starts_m.shape[0])
-    for c in range(starts_m.shape[0]):
-        idx = order[first[c]:last[c]]
-        idx = idx[(sy[first[c]:last[c]] >= lo[c, 1]) & (sy[first[c]:last[c]] <= hi[c, 1])]
+    for g in range(int(group.max()) + 1):
+        members = np.flatnonzero(group == g)
+        glo, ghi = lo[members].min(axis=0), hi[members].max(axis=0)
+        first, last = np.searchsorted(sx, glo[0], side="left"), np.searchsorted(sx, ghi[0], side="right")
+        ys = sy[first:last]
+        idx = order[first:last][(ys >= glo[1]) & (ys <= ghi[1])]
         if idx.size:
-            scores[c] = _score_dense(starts_m[c:c + 1], ends_m[c:c + 1], width_m, src_xy_m[idx], tgt_xy_m[idx],
-                                     mass[idx], alpha_plus, alpha_minus)[0]
+            scores[members] = _score_dense(starts_m[members], ends_m[members], width_m, src_xy_m[idx],
+                                           tgt_xy_m[idx], mass[idx], alpha_plus, alpha_minus)
     return scores
 
 

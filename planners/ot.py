@@ -14,9 +14,10 @@ its plan is not a vertex and is thresholded at ``clarabel_threshold`` of the lar
 Fast solvers for large maps: ``"stencil"`` (16 neighbours) and ``"stencil32"`` solve the uncapacitated
 min-cost flow from the excess map ``max(h~S - h~T, 0)`` to the lack map ``max(h~T - h~S, 0)`` on the
 grid graph whose arcs join each cell to its stencil neighbours (primitive steps ``(dx, dy)`` with
-``max(|dx|, |dy|) <= 2`` or ``3``) at cost ``||(dx, dy)|| * resolution``, with POT's network simplex on a sparse cost matrix (the
-transshipment problem reduced to a bipartite one) up to 100 x 100 cells and OR-tools' cost scaling
-``SimpleMinCostFlow`` above (:func:`stencil_flow`), and decompose the flow into source-to-target paths; each path becomes one plan
+``max(|dx|, |dy|) <= 2`` or ``3``) at cost ``||(dx, dy)|| * resolution``, with POT's network
+simplex on a sparse cost matrix (the transshipment problem reduced to a bipartite one) or, above
+100 x 100 cells when the mass moves only locally, OR-tools' cost scaling ``SimpleMinCostFlow``
+(:func:`stencil_flow`), and decompose the flow into source-to-target paths; each path becomes one plan
 entry ``(X_S,i, X_T,j, mass)``. The flow's cost is an upper bound on W1 at most 2.68 % (16) or
 1.29 % (32 neighbours) above it (Bassetti, Gualandi and Veneroni, SIAM J. Optim. 30(3), 2020), and
 the plan's cost ``sum T_ij c_ij`` (straight lines instead of stencil paths) lies between W1 and it.
@@ -272,8 +273,10 @@ def resolve_solver(solver: str, n_cells: int) -> str:
 #: dense plan ``ot.emd`` returns and its network simplex's arc arrays), HiGHS about 1000 and Clarabel
 #: about 1150 (the LP over all n x m variables); rounded up.
 DENSE_BYTES_PER_PAIR = {"pot": 48, "highs": 1100, "clarabel": 1300}
-#: Peak memory of the stencil solvers per arc (cell x neighbour), bytes: the arc arrays and OR-tools'
-#: graph (measured 121-141 on 50 x 50 and 100 x 100 random maps, 16 and 32 neighbours), rounded up.
+#: Peak memory of the stencil solvers per arc (cell x neighbour), bytes: the arc arrays and the flow
+#: engine's graph (measured 121-141 with OR-tools on 50 x 50 and 100 x 100 random maps; 71-120 with
+#: POT's network simplex and 22-71 with OR-tools on 200 x 200 blob -> level, 16 and 32 neighbours),
+#: rounded up.
 STENCIL_BYTES_PER_ARC = 200
 
 

@@ -34,8 +34,9 @@ from planners.ot import check_solver, transport_plan
 __all__ = ["OursPlanner", "score_sweeps", "DENSE_SCORE_MAX_PAIRS"]
 
 
-#: Above this many candidate-edge pairs :func:`score_sweeps` scores each candidate against only the
-#: edges whose source lies in its bounding box (large maps); at or below it, one dense array.
+#: Above this many candidate-edge pairs :func:`score_sweeps` scores the candidates that share a start
+#: against only the edges whose source lies in their bounding box (large maps); at or below it, one
+#: dense array.
 DENSE_SCORE_MAX_PAIRS = 2_000_000
 
 

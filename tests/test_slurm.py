@@ -95,14 +95,26 @@ def _array_jobs(sweep: Path) -> dict[int, str]:
     return out
 
 
-def _sacct(cluster, job_ids) -> dict[str, dict]:
-    r = subprocess.run(["sacct", "-X", "-n", "-P", "-o", "JobID,State,Start,End", "-j", ",".join(job_ids)],
-                       capture_output=True, text=True, env=cluster["env"], timeout=30, check=True)
-    out = {}
-    for line in r.stdout.splitlines():
-        jid, state, start, end = line.split("|")
-        out[jid] = {"state": state, "start": start, "end": end}
-    return out
+LIVE_STATES = ("PENDING", "CONFIGURING", "RUNNING", "COMPLETING", "REQUEUED", "RESIZING", "SUSPENDED")
+
+
+def _sacct(cluster, job_ids, settle_s: float = 60.0) -> dict[str, dict]:
+    """SLURM's accounting record of the jobs, once every one of them has a final state.
+
+    A job writes its result (which ends the multirun) a moment before SLURM records it as ended: the
+    job is still RUNNING or COMPLETING in sacct for up to a few seconds after. The record is read again
+    until no job is in a live state, for at most ``settle_s`` seconds; then it is returned as it is."""
+    deadline = time.monotonic() + settle_s
+    while True:
+        r = subprocess.run(["sacct", "-X", "-n", "-P", "-o", "JobID,State,Start,End", "-j", ",".join(job_ids)],
+                           capture_output=True, text=True, env=cluster["env"], timeout=30, check=True)
+        out = {}
+        for line in r.stdout.splitlines():
+            jid, state, start, end = line.split("|")
+            out[jid] = {"state": state, "start": start, "end": end}
+        if not any(a["state"].startswith(LIVE_STATES) for a in out.values()) or time.monotonic() > deadline:
+            return out
+        time.sleep(0.5)
 
 
 def _rows(path: Path) -> int:

@@ -7,7 +7,7 @@ defaults:
   - _self_
 
 seed: 0             # seeds the initial distribution, the target and the planner's sampling
-sweeps: null        # null: the paper's budget (30 for blob1/blob2/gaussian, 50 for blob4/uniform/letters)
+sweeps: null        # null: the paper's budget (30 for blob1/blob2/gaussian, 50 for blob4/uniform/letters) per 0.25 m^2 of workspace
 volume_m3: 1.0e-3   # bulk volume of material laid out by the initial distribution, m^3 (1 litre)
 progress: true      # a progress bar over the sweeps
 

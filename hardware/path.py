@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hardware.errors import PlanningError
 from planners.heightmap import Sweep
 
 __all__ = ["SweepGeometry", "ToolSegment", "down_pose", "blade_yaw", "line_poses", "SEGMENTS"]
@@ -98,8 +99,12 @@ def line_poses(p0, p1, yaw_rad: float, spacing_m: float) -> np.ndarray:
 
 def cartesian_segments(sweep: Sweep, geom: SweepGeometry, yaw_rad: float, sweep_speed_mps: float,
                        move_speed_mps: float) -> list[ToolSegment]:
-    """The four Cartesian segments (descent, sweep, lift, retreat) of ``sweep``."""
-    zs, zc = geom.sweep_height_m, geom.clearance_height_m
+    """The four Cartesian segments (descent, sweep, lift, retreat) of ``sweep``: the blade's lower
+    edge sweeps at ``geom.sweep_height_m + sweep.blade_height_m`` (a grading sweep is held higher)."""
+    zs, zc = geom.sweep_height_m + sweep.blade_height_m, geom.clearance_height_m
+    if not zs < zc:
+        raise PlanningError(f"sweep blade_height_m={sweep.blade_height_m:g} m puts the blade at {zs:g} m, not below "
+                         f"backend.geometry.clearance_height_m={zc:g} m")
     s0 = np.array([*sweep.start_m, zs])
     s1 = np.array([*sweep.end_m, zs])
     a0 = np.array([*sweep.start_m, zc])

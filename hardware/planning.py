@@ -146,7 +146,8 @@ class SweepMotionPlanner:
         else:
             raise last_error
         traj = concatenate(parts, setup.model.name)
-        spec = SweepSpec(sweep.start_m.copy(), sweep.end_m.copy(), g.sweep_height_m, yaw, self.sweep_speed_mps)
+        spec = SweepSpec(sweep.start_m.copy(), sweep.end_m.copy(), g.sweep_height_m + sweep.blade_height_m, yaw,
+                         self.sweep_speed_mps)
         report = validate_trajectory(traj, setup, q_meas, sweep=spec, envelope=self.envelope,
                                      margin=self.validation_margin)
         report["duration_s"] = traj.duration_s

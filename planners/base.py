@@ -48,6 +48,10 @@ class Planner:
     """
 
     name = "planner"
+    #: True while the sweeps it plans are executed as grading sweeps (the blade held at the target
+    #: surface, :attr:`planners.heightmap.Sweep.blade_height_m`); the episode sets it from the task
+    #: (``+task=level``, :attr:`sandsim.tasks.Task.grades`). Planners may score sweeps differently then.
+    grading: bool = False
 
     def __init__(self, name: str | None = None, width_m: float = DEFAULT_SPATULA_WIDTH_M,
                  workspace_m=None, match_tol: float = 1e-9):
@@ -109,4 +113,4 @@ class Planner:
         if np.linalg.norm(end - start) <= LENGTH_TOL_M:
             raise NoReachableSweep(f"{self.name}: the planned sweep shrinks to a point inside the reachable "
                                    f"workspace {self.workspace_for(current)}")
-        return Sweep(start, end, sweep.width_m, sweep.meta)
+        return Sweep(start, end, sweep.width_m, sweep.meta, sweep.blade_height_m)

@@ -193,12 +193,18 @@ class Sweep:
     moves in a straight line from ``start_m`` to ``end_m`` (table frame, metres). The swept patch
     ``P`` is the rectangle ``{X : 0 <= n.(X - X_start) <= |X_end - X_start|, |n_perp.(X - X_start)| <= w/2}``
     with ``n`` the unit sweep direction.
+
+    ``blade_height_m`` raises the blade's lower edge this far above its usual contact with the table
+    (0, the paper's sweep: the blade scrapes the patch clean). A raised blade grades: it cuts what
+    stands above that height and leaves a layer of that height behind it (``+task=level`` sets it to
+    the target plane, :meth:`sandsim.tasks.Level.blade_height_m`).
     """
 
     start_m: np.ndarray
     end_m: np.ndarray
     width_m: float = DEFAULT_SPATULA_WIDTH_M
     meta: dict = field(default_factory=dict, compare=False)
+    blade_height_m: float = 0.0
 
     def __post_init__(self) -> None:
         s = np.array(self.start_m, dtype=float).reshape(-1)
@@ -214,16 +220,23 @@ class Sweep:
         object.__setattr__(self, "start_m", s)
         object.__setattr__(self, "end_m", e)
         object.__setattr__(self, "width_m", float(self.width_m))
+        if not (np.isfinite(self.blade_height_m) and self.blade_height_m >= 0):
+            raise ValueError(f"Sweep blade_height_m must be a non-negative height in metres, got {self.blade_height_m!r}")
+        object.__setattr__(self, "blade_height_m", float(self.blade_height_m))
 
     def __eq__(self, other) -> bool:
-        """Same start, end and width (``meta`` is ignored)."""
+        """Same start, end, width and blade height (``meta`` is ignored)."""
         if not isinstance(other, Sweep):
             return NotImplemented
         return (bool(np.array_equal(self.start_m, other.start_m)) and bool(np.array_equal(self.end_m, other.end_m))
-                and self.width_m == other.width_m)
+                and self.width_m == other.width_m and self.blade_height_m == other.blade_height_m)
 
     def __hash__(self) -> int:
-        return hash((tuple(self.start_m), tuple(self.end_m), self.width_m))
+        return hash((tuple(self.start_m), tuple(self.end_m), self.width_m, self.blade_height_m))
+
+    def with_blade_height(self, blade_height_m: float) -> "Sweep":
+        """The same sweep with the blade's lower edge ``blade_height_m`` above the table."""
+        return Sweep(self.start_m, self.end_m, self.width_m, self.meta, blade_height_m)
 
     @property
     def vector_m(self) -> np.ndarray:
@@ -264,4 +277,5 @@ class Sweep:
             "start_m": [float(v) for v in self.start_m],
             "end_m": [float(v) for v in self.end_m],
             "width_m": self.width_m,
+            **({"blade_height_m": self.blade_height_m} if self.blade_height_m else {}),
         }

@@ -97,6 +97,12 @@ class OursPlanner(Planner):
     Args:
         alpha_plus: weight of the forward agreement ``max(n_fw . t_edge, 0)``.
         alpha_minus: weight of the overshoot penalty ``min(n_fw . t_error, 0)``.
+        alpha_minus_grade: the overshoot weight used instead while the sweeps grade
+            (:attr:`Planner.grading`, set by ``+task=level``). A grading blade drops what it carries
+            into the cells below its edge as it passes them (:mod:`planners.push_model`), so mass
+            pushed past an edge's end fills low spots instead of piling up at the end line, the
+            overshoot the paper's weight of 100 guards against. Default 1 (benchmarks/RESULTS.md,
+            "Levelling on the simulator").
         n_samples: ``L``, the number of edges sampled from ``T``.
         delta_refine_m: spacing of the interpolated sweep ends, metres.
         delta_min_m: shortest sweep considered, metres (``None``: one cell).
@@ -110,10 +116,12 @@ class OursPlanner(Planner):
 
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = "auto",
-                 ot_mode: str = "full", back_offsets_m=(0.0,), **kw):
+                 ot_mode: str = "full", back_offsets_m=(0.0,), alpha_minus_grade: float = 1.0, **kw):
         super().__init__(**kw)
-        if alpha_plus < 0 or alpha_minus < 0:
-            raise ValueError("planner.alpha_plus and planner.alpha_minus must be non-negative")
+        if alpha_plus < 0 or alpha_minus < 0 or alpha_minus_grade < 0:
+            raise ValueError("planner.alpha_plus, planner.alpha_minus and planner.alpha_minus_grade must be "
+                             "non-negative")
+        self.alpha_minus_grade = float(alpha_minus_grade)
         if int(n_samples) < 1:
             raise ValueError(f"planner.n_samples must be at least 1, got {n_samples!r}")
         if not delta_refine_m > 0:
@@ -200,7 +208,7 @@ class OursPlanner(Planner):
         hi = np.maximum(starts.max(axis=0), ends.max(axis=0)) + pad
         near = np.all((plan.src_xy_m >= lo) & (plan.src_xy_m <= hi), axis=1)
         scores = score_sweeps(starts, ends, self.width_m, plan.src_xy_m[near], plan.tgt_xy_m[near], plan.mass[near],
-                              self.alpha_plus, self.alpha_minus)
+                              self.alpha_plus, self.alpha_minus_grade if self.grading else self.alpha_minus)
         best = int(np.argmax(scores))
         start, end = starts[best], ends[best]
         self.last_info = {"plan": plan, "candidate_starts_m": starts, "candidate_ends_m": ends,

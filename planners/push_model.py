@@ -6,6 +6,13 @@ axis, so its predicted end is ``X_i + (L - s_i) n_fw`` with ``s_i = n_fw . (X_i 
 the sweep length, i.e. ``t_fw,i = (L - s_i) n_fw``; with ``keep_lateral=False`` it ends at ``X_end``.
 Material is moved, never created or destroyed: the world's walls clip the predicted ends back
 onto the grid.
+
+A grading sweep (``sweep.blade_height_m = b > 0``, :attr:`planners.heightmap.Sweep.blade_height_m`)
+cuts only what stands above ``b``: a patch cell of height ``h_i`` gives ``max(h_i - b, 0)`` to the load
+and keeps ``min(h_i, b)``. The load travels along its lane (the patch cells of one lateral offset, in
+the order the blade passes them) and fills every cell it passes that lies below the blade's edge up
+to ``b``, as material slips under a grader's blade into the low spots; what is left lands at the end
+line, as above. With ``b = 0`` nothing lies below the edge and this is the paper's model.
 """
 
 from __future__ import annotations
@@ -30,6 +37,8 @@ def push(heightmap: HeightMap, sweep: Sweep, keep_lateral: bool = True) -> Heigh
     """Apply one sweep to ``heightmap`` with the forward push model; volume is conserved exactly."""
     if sweep.length_m <= 0:
         return heightmap
+    if sweep.blade_height_m > 0:
+        return _grade(heightmap, sweep, keep_lateral)
     grid = heightmap.grid
     xy = grid.centres_m()
     h = heightmap.heights_m.ravel().copy()
@@ -42,4 +51,41 @@ def push(heightmap: HeightMap, sweep: Sweep, keep_lateral: bool = True) -> Heigh
     mass = h[moving]
     h[moving] = 0.0
     np.add.at(h, dest, mass)
+    return HeightMap(h.reshape(grid.shape), grid)
+
+
+def _grade(heightmap: HeightMap, sweep: Sweep, keep_lateral: bool) -> HeightMap:
+    """:func:`push` for a blade held ``sweep.blade_height_m`` above the table (module docstring):
+    cut above the edge, fill below it lane by lane, the rest to the end line."""
+    grid = heightmap.grid
+    b = sweep.blade_height_m
+    xy = grid.centres_m()
+    h = heightmap.heights_m.ravel().copy()
+    cells = np.flatnonzero(sweep.in_patch(xy))
+    if cells.size == 0:
+        return heightmap
+    s, lat = sweep.patch_coordinates(xy[cells])
+    lane = np.rint(lat / grid.resolution_m).astype(np.int64)
+    order = np.lexsort((s, lane))  # by lane, then along the sweep
+    cells, lane, s = cells[order], lane[order], s[order]
+    cut = np.maximum(h[cells] - b, 0.0)
+    h[cells] -= cut
+    ends = predicted_ends_m(xy[cells], sweep, keep_lateral)
+    i, j = grid.cell_index(ends)
+    dest = i * grid.shape[1] + j
+    load: list[list] = []   # the lane's parcels [destination cell, volume], first cut first
+    for k in range(cells.size):
+        if cut[k] > 0:
+            load.append([dest[k], cut[k]])
+        c = cells[k]
+        while load and h[c] < b:  # fill below the edge from the oldest parcels
+            fill = min(load[0][1], b - h[c])
+            h[c] += fill
+            load[0][1] -= fill
+            if load[0][1] <= 0:
+                load.pop(0)
+        if k + 1 == cells.size or lane[k + 1] != lane[k]:  # the lane's end: each parcel's rest to its end
+            for d, v in load:
+                h[d] += v
+            load = []
     return HeightMap(h.reshape(grid.shape), grid)

@@ -344,6 +344,9 @@ class ShapingEnv(gym.Env):
         if not (isinstance(sweep, Sweep) and n_clipped == 0 and sweep.width_m == self.width_m
                 and np.array_equal(a, sweep_to_action(sweep, self.grid.extent_m))):
             sweep = action_to_sweep(clipped, self.grid.extent_m, self.width_m)
+        blade_m = self._ep.task.blade_height_m(sweep, self._target)  # a grading task raises the blade
+        if blade_m != sweep.blade_height_m:
+            sweep = sweep.with_blade_height(blade_m)
         before = self._emd
         try:
             world_info = self._ep.world.execute(sweep) or {}
@@ -359,6 +362,7 @@ class ShapingEnv(gym.Env):
         self._done = terminated or truncated
         info = self._info()
         info.update(sweep_m=np.concatenate([sweep.start_m, sweep.end_m]), sweep_width_m=sweep.width_m,
+                    sweep_blade_height_m=sweep.blade_height_m,
                     emd_before_mm=before, action_clipped=n_clipped, clipped_steps=self._clipped_steps,
                     lost_volume_m3=float(world_info.get("lost_volume_m3", 0.0)))
         return self._obs(), float(reward), terminated, truncated, info

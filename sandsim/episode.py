@@ -152,13 +152,14 @@ def build(cfg: DictConfig) -> Episode:
     planner = _instantiate(cfg.planner, "planner")
     if not isinstance(planner, Planner):
         raise ConfigError(f"planner._target_ must build a planners.Planner, got {type(planner).__name__}")
+    planner.grading = bool(getattr(task, "grades", False))  # the task holds the blade at its surface
     try:  # a map too large for the memory its transport problems need (sandsim.limits)
         check_memory(grid, size, resolution, planner)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     sweeps = cfg.get("sweeps")
     if sweeps is None:
-        sweeps = getattr(task, "default_sweeps", None) or init.default_sweeps
+        sweeps = default_budget(getattr(task, "default_sweeps", None) or init.default_sweeps, grid)
     if not isinstance(sweeps, int) or sweeps < 0:
         raise ConfigError(f"sweeps={sweeps!r} must be a non-negative integer number of sweeps")
     threshold = _number(cfg.get("metrics", {}).get("iou_threshold_m", DEFAULT_IOU_THRESHOLD_M),
@@ -194,6 +195,19 @@ def build(cfg: DictConfig) -> Episode:
         meta["material"] = cfg.material.get("name")
     return Episode(world, planner, task, init, grid, sweeps, seed, threshold, callbacks, meta,
                    bool(cfg.get("progress", True)), tolerance)
+
+
+#: the paper's table, over which its sweep budgets were set (0.5 m x 0.5 m)
+PAPER_AREA_M2 = 0.25
+
+
+def default_budget(paper_sweeps: int, grid) -> int:
+    """The sweep budget when ``sweeps`` is null: the paper's budget for the task or init (set for
+    its 0.25 m^2 table) at the same number of sweeps per square metre, ``round(N * A / 0.25 m^2)``
+    with ``A`` the workspace area (at least 1 sweep). On the paper's table that is the paper's
+    budget; a 1 m x 1 m site gets four times as many sweeps of the same 7 cm blade."""
+    area_m2 = grid.shape[0] * grid.shape[1] * grid.cell_area_m2
+    return max(1, int(round(paper_sweeps * area_m2 / PAPER_AREA_M2))) if paper_sweeps else int(paper_sweeps)
 
 
 def _number(value, key: str) -> float:
@@ -291,6 +305,9 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
                     summary["stop_reason"] = str(exc)
                     log.info("stopping early at step %d: %s", step, exc)
                     break
+                blade_m = ep.task.blade_height_m(sweep, target)   # a grading task raises the blade
+                if blade_m != sweep.blade_height_m:
+                    sweep = sweep.with_blade_height(blade_m)
                 plan_ms = 1000.0 * (time.perf_counter() - t0)
                 info = ep.world.execute(sweep) or {}
                 lost += float(info.get("lost_volume_m3", 0.0))

@@ -64,6 +64,15 @@ class Task:
             rng = np.random.default_rng([int(self.seed), 104729])
         return shapes.rasterise(self.profile(grid.extent_m, rng), grid)
 
+    #: whether :meth:`blade_height_m` holds the blade at the target surface (a grading task)
+    grades = False
+
+    def blade_height_m(self, sweep, target: HeightMap) -> float:
+        """The height of the blade's lower edge above the table for ``sweep`` towards ``target``
+        (:attr:`planners.heightmap.Sweep.blade_height_m`): 0 for the shaping tasks (the paper's sweep
+        scrapes the patch down to the table)."""
+        return 0.0
+
     def describe(self) -> dict:
         return {"task": self.name}
 
@@ -256,13 +265,21 @@ class Level(Task):
     along ``direction_deg`` (from +x, counter-clockwise: the way the plane rises) from the region's
     centroid, so the linear part holds no volume and ``h0 = V / (N * cell area)`` for ``N`` cells;
     every other cell is zero. ``volume_m3`` (the config's ``volume_m3``) lets :meth:`check` refuse,
-    before the run, a slope that drives the plane below the table."""
+    before the run, a slope that drives the plane below the table.
+
+    ``blade``: ``"grade"`` (default) holds every sweep's blade at the plane (:meth:`blade_height_m`),
+    as a grader's blade is held at the grade; ``"table"`` sweeps as the shaping tasks do."""
 
     name = "level"
+    BLADES = ("grade", "table")
 
     def __init__(self, region_m=None, slope_deg: float = 0.0, direction_deg: float = 0.0,
-                 volume_m3: float | None = None, **kw):
+                 volume_m3: float | None = None, blade: str = "grade", **kw):
         super().__init__(**kw)
+        if blade not in self.BLADES:
+            raise ValueError(f"task.blade={blade!r} is not a blade setting; valid: {', '.join(self.BLADES)}")
+        self.blade = blade
+        self.grades = blade == "grade"
         if region_m is not None:
             try:
                 region = tuple(float(v) for v in region_m)
@@ -327,6 +344,19 @@ class Level(Task):
             raise ValueError(f"task={self.name}: the current height map holds no material to shape")
         return HeightMap(self.plane(current.grid, current.volume_m3), current.grid)
 
+    def blade_height_m(self, sweep, target: HeightMap) -> float:
+        """With ``blade="grade"``: ``min { h*(X_i) : X_i in P }``, the lowest target height over the
+        cells whose centres lie in the sweep's patch ``P`` (0 when the patch leaves the region, whose
+        outside is empty, or holds no cell centre). The blade then cuts only material above the plane
+        and never digs below it; what it carries fills the cells below its edge as it passes (a
+        horizontal blade on a sloped plane follows the lowest point it passes)."""
+        if self.blade == "table" or sweep.length_m <= 0:
+            return 0.0
+        inside = sweep.in_patch(target.grid.centres_m())
+        if not inside.any():
+            return 0.0
+        return float(target.heights_m.ravel()[inside].min())
+
     def check(self, grid, rng: np.random.Generator) -> None:
         if self.volume_m3 is None:
             self._mask_and_rise(grid)
@@ -335,4 +365,4 @@ class Level(Task):
 
     def describe(self):
         return {"task": self.name, "region_m": None if self.region_m is None else list(self.region_m),
-                "slope_deg": self.slope_deg, "direction_deg": self.direction_deg}
+                "slope_deg": self.slope_deg, "direction_deg": self.direction_deg, "blade": self.blade}

@@ -86,3 +86,101 @@ def test_level_benchmark_runs(capsys):
     for extra in ([], ["--repose-deg", "32"]):
         assert mod.main(["--seeds", "0", "--inits", "blob4", "--planners", "ours", "--sweeps", "1", *extra]) == 0
         assert "| blob4 | ours | 1 | 1 |" in capsys.readouterr().out
+
+
+def _sweep(start, end, **kw):
+    from planners.heightmap import Sweep
+
+    return Sweep(np.asarray(start, float), np.asarray(end, float), **kw)
+
+
+def test_level_holds_the_blade_at_the_plane_and_shaping_tasks_at_the_table():
+    from sandsim.tasks import Gather
+
+    cur = start()
+    tgt = Level().target(cur, np.random.default_rng(0))
+    sweep = _sweep([0.2, 0.5], [0.6, 0.5])
+    assert Level().grades and Level().blade_height_m(sweep, tgt) == pytest.approx(cur.volume_m3)  # 1 m^2
+    assert Level(blade="table").blade_height_m(sweep, tgt) == 0.0 and not Level(blade="table").grades
+    assert Gather().blade_height_m(sweep, tgt) == 0.0 and not Gather().grades
+    # a patch that leaves the levelled region reaches its empty outside: the blade scrapes to the table
+    region = Level(region_m=[0.2, 0.6, 0.1, 0.5])
+    rt = region.target(cur, np.random.default_rng(0))
+    assert region.blade_height_m(_sweep([0.3, 0.3], [0.5, 0.3]), rt) > 0
+    assert region.blade_height_m(_sweep([0.3, 0.3], [0.8, 0.3]), rt) == 0.0
+    # on a slope the blade follows the lowest target cell it passes
+    sloped = Level(slope_deg=0.2, direction_deg=0.0)
+    st = sloped.target(cur, np.random.default_rng(0))
+    inside = sweep.in_patch(GRID.centres_m())
+    assert sloped.blade_height_m(sweep, st) == pytest.approx(st.heights_m.ravel()[inside].min())
+    with pytest.raises(ValueError, match="task.blade='up' .*valid: grade, table"):
+        Level(blade="up")
+
+
+def test_grading_push_cuts_above_the_blade_fills_below_and_conserves_volume():
+    from planners.push_model import push
+
+    grid = Grid.for_workspace((0.5, 0.5), 0.02)
+    h = np.zeros(grid.shape)
+    h[5, 10:14] = 0.02   # a ridge across the sweep's lane at x = 0.11 m, 2 cm high
+    h[8:12, 10:14] = 0.0  # a hole downstream (already empty) ...
+    h[14:, 10:14] = 0.004  # ... and a 4 mm layer beyond it
+    m = HeightMap(h, grid)
+    sweep = _sweep([0.1, 0.24], [0.4, 0.24], width_m=0.07, blade_height_m=0.004)
+    out = push(m, sweep).heights_m
+    assert out.sum() == pytest.approx(h.sum(), rel=1e-12)
+    # the ridge is cut to the blade; its 16 mm a lane fill the next four empty cells to the edge
+    # (4 mm each), the fifth stays empty, the 4 mm layer beyond is untouched and nothing is left over
+    np.testing.assert_allclose(out[5:10, 10:14], 0.004)
+    assert np.all(out[10:14, 10:14] == 0.0)
+    np.testing.assert_allclose(out[14:, 10:14], 0.004)
+    # a ridge with more than the hole takes: the rest lands at the end line (x = 0.40 m: row 20)
+    h2 = h.copy()
+    h2[5, 10:14] = 0.05
+    out2 = push(HeightMap(h2, grid), sweep).heights_m
+    assert out2.sum() == pytest.approx(h2.sum(), rel=1e-12)
+    np.testing.assert_allclose(out2[5:20, 10:14], 0.004)
+    np.testing.assert_allclose(out2[20, 10:14], 0.004 + (0.046 - 8 * 0.004))
+    # the same sweep at the table (blade 0) is the paper's push; a vanishing blade height gives it too
+    table = push(m, _sweep([0.1, 0.24], [0.4, 0.24], width_m=0.07)).heights_m
+    almost = push(m, _sweep([0.1, 0.24], [0.4, 0.24], width_m=0.07, blade_height_m=1e-15)).heights_m
+    np.testing.assert_allclose(almost, table, atol=1e-12)
+    with pytest.raises(ValueError, match="blade_height_m must be a non-negative"):
+        _sweep([0.1, 0.24], [0.4, 0.24], blade_height_m=-0.001)
+
+
+def test_level_episode_grades_scales_the_budget_with_the_area_and_lowers_ours_overshoot_weight(tmp_path):
+    import json
+
+    from benchmarks.eval_push_model import compose
+    from sandsim.episode import build, run_episode
+
+    overrides = ["+task=level", "init=blob4", "planner=ours", "backend=push_model", "progress=false",
+                 "workspace.size_m=[1.0,1.0]", "workspace.resolution_m=0.02", "volume_m3=4e-3"]
+    ep = build(compose(overrides))
+    assert ep.sweeps == 200                      # blob4's 50 sweeps per 0.25 m^2, over 1 m^2
+    assert ep.planner.grading and ep.planner.alpha_minus_grade == 1.0
+    assert build(compose(["+task=gather", "init=blob4", "backend=push_model"])).sweeps == 50
+    assert not build(compose(["+task=level", "init=blob4", "backend=push_model", "task.blade=table"])).planner.grading
+    ep = build(compose([*overrides, "sweeps=3"]))
+    summary = run_episode(ep, tmp_path)
+    assert summary["sweeps_done"] == 3
+    steps = [json.loads(line) for line in open(tmp_path / "steps.jsonl")]
+    assert all(s["sweep"]["blade_height_m"] == pytest.approx(4e-3) for s in steps)  # 4 litres over 1 m^2
+
+
+def test_grading_sweep_raises_the_simulated_and_the_robot_blade():
+    from hardware.errors import PlanningError
+    from hardware.path import SweepGeometry, cartesian_segments
+    from sandsim.sim.scene import SpatulaParams, sweep_tool_path
+
+    sweep = _sweep([0.1, 0.2], [0.3, 0.2], blade_height_m=0.005)
+    sp = SpatulaParams()
+    _, pos, _ = sweep_tool_path(sweep, sp, top_z_m=0.05)
+    assert pos[1, 2] == pytest.approx(sp.clearance_m + 0.005) and pos[2, 2] == pytest.approx(sp.clearance_m + 0.005)
+    geom = SweepGeometry()
+    segs = cartesian_segments(sweep, geom, 0.0, 0.1, 0.2)
+    sweep_seg = next(s for s in segs if s.name == "sweep")
+    assert np.allclose(sweep_seg.poses[:, 2, 3], geom.sweep_height_m + 0.005)
+    with pytest.raises(PlanningError, match="blade_height_m=.*clearance_height_m"):
+        cartesian_segments(_sweep([0.1, 0.2], [0.3, 0.2], blade_height_m=1.0), geom, 0.0, 0.1, 0.2)

@@ -5,3 +5,4 @@ region_m: null         # [x_min, x_max, y_min, y_max] in the table frame, m; nul
 slope_deg: 0.0         # inclination of the plane, degrees in [0, 90)
 direction_deg: 0.0     # the direction in which it rises, degrees from +x, counter-clockwise
 volume_m3: ${volume_m3}  # the run's volume: a slope that drives the plane below the table is refused before the run
+blade: grade           # grade: the blade's lower edge held at the plane (cut above it, fill below it); table: the paper's sweep

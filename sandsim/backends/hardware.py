@@ -283,7 +283,8 @@ class HardwareWorld(World):
           it linearly at every substep: approach, descent, sweep, lift and retreat all touch (or
           miss) the grains exactly where the arm would.
         * Push model: the blade is in contact while its edge is within ``contact_tol_m`` of the
-          sweep height; the longest contact stretch becomes the executed sweep.
+          sweep height (or of its lowest point, for a grading sweep held higher); the longest
+          contact stretch becomes the executed sweep, at the blade height it ran.
         """
         if self.scene is None or len(result.q_measured) == 0:
             return
@@ -298,7 +299,9 @@ class HardwareWorld(World):
             self.last_scene_info = dict(self.scene.execute_tool_path(np.asarray(result.t_s)[idx], T[:, :3, 3], yaw))
             return
         p = self.setup.tool_position(q)
-        contact = p[:, 2] <= self.planner.geometry.sweep_height_m + self.contact_tol_m
+        z_sweep = self.planner.geometry.sweep_height_m
+        z_low = float(p[:, 2].min())  # a grading sweep runs above sweep_height_m by its blade height
+        contact = p[:, 2] <= max(z_sweep, z_low) + self.contact_tol_m
         if not contact.any():
             return
         edges = np.flatnonzero(np.diff(np.concatenate([[0], contact.astype(int), [0]])))
@@ -306,7 +309,9 @@ class HardwareWorld(World):
         a, b = runs[np.argmax(runs[:, 1] - runs[:, 0])]
         start, end = p[a, :2], p[b - 1, :2]
         if np.linalg.norm(end - start) > 1e-4:
-            self.last_scene_info = dict(self.scene.execute(Sweep(start, end, self.spatula_width_m)) or {})
+            blade_m = max(0.0, z_low - z_sweep) if z_low > z_sweep + self.contact_tol_m else 0.0
+            self.last_scene_info = dict(self.scene.execute(Sweep(start, end, self.spatula_width_m,
+                                                                 blade_height_m=blade_m)) or {})
 
 
 class _SceneObserver:

@@ -69,8 +69,9 @@ class SpatulaParams:
 
 
 def sweep_tool_path(sweep: Sweep, spatula: SpatulaParams, top_z_m: float, walls_m=None, keep_off_m: float = 0.0):
-    """The spatula path of a straight sweep: lower at the start, move to the end at
-    ``speed_mps``, lift. Returns ``(t_s (T,), position_m (T, 3), yaw_rad (T,))``.
+    """The spatula path of a straight sweep: lower at the start (the blade's bottom edge to
+    ``clearance_m + sweep.blade_height_m`` above the table), move to the end at ``speed_mps``, lift.
+    Returns ``(t_s (T,), position_m (T, 3), yaw_rad (T,))``.
 
     With ``walls_m = (x0, x1, y0, y1)`` the start and end are moved inside the walls so that the
     whole blade footprint (``spatula.thickness_m`` along the sweep, ``sweep.width_m`` across,
@@ -90,7 +91,7 @@ def sweep_tool_path(sweep: Sweep, spatula: SpatulaParams, top_z_m: float, walls_
         mid = (lo + hi) / 2
         lo, hi = np.minimum(lo, mid), np.maximum(hi, mid)  # a workspace narrower than the blade
         s, e = np.clip(s, lo, hi), np.clip(e, lo, hi)
-    z_lo = spatula.clearance_m
+    z_lo = spatula.clearance_m + sweep.blade_height_m   # a grading sweep holds the blade above the table
     z_hi = max(top_z_m + spatula.lift_height_m, z_lo + 0.01)
     t_down = (z_hi - z_lo) / spatula.vertical_speed_mps
     length = float(np.linalg.norm(e - s))

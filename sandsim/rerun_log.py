@@ -236,7 +236,8 @@ class RerunLogger(EpisodeCallback):
             f = k / self.motion_poses
             self._rec.set_time("motion", sequence=(step - 1) * self.motion_poses + k)
             p = s + f * v
-            self._rec.log("world/spatula", rr.Boxes3D(centers=[[p[0], p[1], _BLADE_HEIGHT_M / 2]], **box))
+            z = sweep.blade_height_m + _BLADE_HEIGHT_M / 2  # a grading sweep holds the blade above the table
+            self._rec.log("world/spatula", rr.Boxes3D(centers=[[p[0], p[1], z]], **box))
 
     def _log_edges(self, plan) -> None:
         import rerun as rr

@@ -103,7 +103,7 @@ def test_spaces_obs_info_and_render():
     assert set(info) >= {"emd_mm", "iou", "sweep_m", "sweep_width_m", "emd_before_mm", "action_clipped",
                          "clipped_steps"}
     np.testing.assert_allclose(info["sweep_m"], [0.125, 0.125, 0.375, 0.375])
-    assert info["sweep_width_m"] == 0.07
+    assert info["sweep_width_m"] == 0.07 and info["sweep_blade_height_m"] == 0.0
     assert reward == pytest.approx(info["emd_before_mm"] - info["emd_mm"])
     assert int(obs["sweeps_left"]) == 3 and not terminated and not truncated
     img = env.render()
@@ -333,3 +333,11 @@ def test_make_vec_async_sim():
         assert np.isfinite(reward).all() and (info["lost_volume_m3"] == 0).all()
     finally:
         envs.close()
+
+
+def test_level_task_grades_in_the_environment_as_in_episodes():
+    env = _make(task="level", sweeps=2)
+    env.reset(seed=0)
+    plane_m = env.unwrapped.target.heights_m.max()
+    _, _, _, _, info = env.step(np.array([-0.5, 0.0, 0.5, 0.0]))
+    assert info["sweep_blade_height_m"] == pytest.approx(plane_m) and plane_m > 0

@@ -23,7 +23,9 @@ With ``horizon=2`` the ``beam`` best first sweeps are each followed by the best 
 the candidates of their predicted map, and the first sweep of the best pair is returned (a two-step
 receding horizon; about ``beam + 1`` times the cost of ``horizon=1``).
 
-It learns only from the height maps it observes, never from material parameters.
+It learns only from the height maps it observes, never from material parameters. On a grading
+task (:attr:`~planners.base.Planner.grading`, ``+task=level``) the proxy score uses OURS's
+``alpha_minus_grade``; the sweep model still predicts a blade at the table (it has no blade height).
 """
 
 from __future__ import annotations
@@ -166,7 +168,7 @@ class LookaheadPlanner(Planner):
         order = np.sort(first)                                   # distinct sweeps, first occurrence kept
         starts, ends, from_ours = starts[order], ends[order], from_ours[order]
         proxy = score_sweeps(starts, ends, self.width_m, plan.src_xy_m, plan.tgt_xy_m, plan.mass,
-                             ours.alpha_plus, ours.alpha_minus)
+                             ours.alpha_plus, ours.alpha_minus_grade if self.grading else ours.alpha_minus)
         idx = np.flatnonzero(from_ours)
         top = idx[np.argsort(-proxy[idx], kind="stable")[: self.n_candidates]]
         chosen = np.concatenate([top, np.flatnonzero(~from_ours)])

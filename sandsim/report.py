@@ -11,7 +11,8 @@ writes into ``<multirun dir>/report/`` (or ``--out``):
   median of a row is bold. Failed, unfinished and never-started runs are listed, not dropped.
 * ``table_<name>.csv``: the same numbers with the run count ``n`` and the final IoU's median;
   ``runs.csv``: one row per run (state, configuration keys, initial and final EMD/IoU).
-* ``fig_<table>_<init>.png``: EMD (mm) and IoU against the sweep number, median line and 5-95 %
+* ``fig_<table>_<init>.png``: EMD (mm) and IoU (and, for levelling, the RMS height error in mm)
+  against the sweep number, median line and 5-95 %
   band per planner (Fig. 5; green OURS, red MAX-OT, blue DIFF-MAP). A run that stopped early because
   the target was reached keeps its last value for the remaining sweeps.
 * Against the paper (Tables I and II): for each GATHER and separation row, our median final EMD over
@@ -565,10 +566,12 @@ def runs_csv(records: list[RunRecord]) -> str:
 # -- figures -----------------------------------------------------------------------------------------
 
 def read_curves(run_dir: Path) -> dict[str, np.ndarray]:
-    """``step``, ``emd_mm``, ``iou`` columns of a run's metrics.csv."""
+    """``step``, ``emd_mm``, ``iou`` columns of a run's metrics.csv (and ``rms_mm``, the grading RMS
+    height error, where the file has it)."""
     with open(run_dir / "metrics.csv", newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
-    return {k: np.array([float(row[k]) for row in rows]) for k in ("step", "emd_mm", "iou")}
+    keys = ("step", "emd_mm", "iou") + (("rms_mm",) if rows and rows[0].get("rms_mm") not in (None, "") else ())
+    return {k: np.array([float(row[k]) for row in rows]) for k in keys}
 
 
 def band(curves: list[np.ndarray], length: int) -> np.ndarray:
@@ -585,13 +588,17 @@ def figure_png(runs: list[RunRecord], title: str) -> bytes:
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    curves_of = {id(r): read_curves(r.path) for r in runs}
+    # levelling runs: a third panel, the RMS height error the grading metrics report
+    metrics = ("emd_mm", "iou") + (("rms_mm",) if all(r.key("task") == "level" and "rms_mm" in curves_of[id(r)]
+                                                     for r in runs) else ())
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 3.8))
     planners = _planner_order({r.key("planner") for r in runs})
     for p in planners:
-        curves = [read_curves(r.path) for r in runs if r.key("planner") == p]
+        curves = [curves_of[id(r)] for r in runs if r.key("planner") == p]
         length = max(int(r.key("sweeps", 0)) + 1 for r in runs if r.key("planner") == p)
         colour = PLANNER_COLOURS.get(p)
-        for ax, metric in zip(axes, ("emd_mm", "iou")):
+        for ax, metric in zip(axes, metrics):
             q = band([c[metric] for c in curves], length)
             x = np.arange(length)
             label = f"{PLANNER_LABELS.get(p, p.upper())} (n={len(curves)})"
@@ -599,6 +606,8 @@ def figure_png(runs: list[RunRecord], title: str) -> bytes:
             ax.fill_between(x, q[0], q[2], color=colour, alpha=0.2, linewidth=0)
     axes[0].set_ylabel("EMD (mm)")
     axes[1].set_ylabel("IoU")
+    if len(metrics) == 3:
+        axes[2].set_ylabel("RMS height error (mm)")
     for ax in axes:
         ax.set_xlabel("sweep")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))

@@ -284,3 +284,8 @@ def test_report_shows_the_grading_metrics_of_a_levelling_grid(tmp_path):
         final = np.median([s["final_rms_mm"] for s in runs])
         line = next(ln for ln in md.splitlines() if ln.startswith(f"| **4-blobs** | {label} |"))
         assert f"-> {final:.2f} |" in line and f"{100 * red:.1f} %" in line
+    # the figure of a levelling grid has a third panel, the RMS height error (three panels are wider)
+    from PIL import Image
+
+    with Image.open(sweep / "report" / "fig_task_level_blob4.png") as img:
+        assert img.width > 1.4 * 1100

@@ -78,9 +78,7 @@ def run_slumping(init: str, planner: str, seed: int, volume_m3: float, sweeps: i
         except PlannerError:
             status = "planner_stopped"
             break
-        blade_m = ep.task.blade_height_m(sweep, target)   # as the episode does: a grading task raises the blade
-        if blade_m != sweep.blade_height_m:
-            sweep = sweep.with_blade_height(blade_m)
+        sweep = ep.task.grade(sweep, target)   # as the episode does: a grading task raises the blade
         current = HeightMap(relax(push(current, sweep).heights_m, ep.grid.resolution_m, repose_deg), ep.grid)
         done += 1
     g1 = grade_errors(current, target, ep.grade_tolerance_m)

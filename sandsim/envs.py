@@ -344,9 +344,7 @@ class ShapingEnv(gym.Env):
         if not (isinstance(sweep, Sweep) and n_clipped == 0 and sweep.width_m == self.width_m
                 and np.array_equal(a, sweep_to_action(sweep, self.grid.extent_m))):
             sweep = action_to_sweep(clipped, self.grid.extent_m, self.width_m)
-        blade_m = self._ep.task.blade_height_m(sweep, self._target)  # a grading task raises the blade
-        if blade_m != sweep.blade_height_m:
-            sweep = sweep.with_blade_height(blade_m)
+        sweep = self._ep.task.grade(sweep, self._target)  # a grading task raises the blade
         before = self._emd
         try:
             world_info = self._ep.world.execute(sweep) or {}

@@ -206,7 +206,7 @@ def default_budget(paper_sweeps: int, grid) -> int:
     its 0.25 m^2 table) at the same number of sweeps per square metre, ``round(N * A / 0.25 m^2)``
     with ``A`` the workspace area (at least 1 sweep). On the paper's table that is the paper's
     budget; a 1 m x 1 m site gets four times as many sweeps of the same 7 cm blade."""
-    area_m2 = grid.shape[0] * grid.shape[1] * grid.cell_area_m2
+    area_m2 = grid.n_cells * grid.cell_area_m2
     return max(1, int(round(paper_sweeps * area_m2 / PAPER_AREA_M2))) if paper_sweeps else int(paper_sweeps)
 
 
@@ -305,9 +305,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
                     summary["stop_reason"] = str(exc)
                     log.info("stopping early at step %d: %s", step, exc)
                     break
-                blade_m = ep.task.blade_height_m(sweep, target)   # a grading task raises the blade
-                if blade_m != sweep.blade_height_m:
-                    sweep = sweep.with_blade_height(blade_m)
+                sweep = ep.task.grade(sweep, target)   # a grading task raises the blade
                 plan_ms = 1000.0 * (time.perf_counter() - t0)
                 info = ep.world.execute(sweep) or {}
                 lost += float(info.get("lost_volume_m3", 0.0))

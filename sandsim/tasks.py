@@ -73,6 +73,11 @@ class Task:
         scrapes the patch down to the table)."""
         return 0.0
 
+    def grade(self, sweep, target: HeightMap):
+        """``sweep`` with its blade at :meth:`blade_height_m` (the same object when that is its height)."""
+        blade_m = self.blade_height_m(sweep, target)
+        return sweep if blade_m == sweep.blade_height_m else sweep.with_blade_height(blade_m)
+
     def describe(self) -> dict:
         return {"task": self.name}
 

@@ -309,7 +309,7 @@ class HardwareWorld(World):
         a, b = runs[np.argmax(runs[:, 1] - runs[:, 0])]
         start, end = p[a, :2], p[b - 1, :2]
         if np.linalg.norm(end - start) > 1e-4:
-            blade_m = max(0.0, z_low - z_sweep) if z_low > z_sweep + self.contact_tol_m else 0.0
+            blade_m = z_low - z_sweep if z_low > z_sweep + self.contact_tol_m else 0.0
             self.last_scene_info = dict(self.scene.execute(Sweep(start, end, self.spatula_width_m,
                                                                  blade_height_m=blade_m)) or {})
 

@@ -12,10 +12,16 @@ slope steeper than ``A`` degrees (:func:`planners.sweep_model.relax`, mass conse
 which piles slump, run by a plain loop here (observe, plan, push, relax; EMD and grading as the
 episode computes them), not a ``backend``.
 
+``--loop`` runs the push-model world by that loop too, without the avalanche: the same sweeps and
+final maps as the episode (tested), without its per-sweep metrics (an exact EMD every sweep, 0.5-1 s
+at 50 x 50 once the maps hold tall piles), so an episode takes seconds. ``--jobs N`` runs N episodes
+at a time (processes).
+
 Usage::
 
     .venv/bin/python benchmarks/bench_level.py [--seeds 0 1 2] [--inits blob4 gaussian] [--json out.json]
     .venv/bin/python benchmarks/bench_level.py --repose-deg 32
+    .venv/bin/python benchmarks/bench_level.py --loop --seeds 0 1 2 3 4 5 6 7 8 9 --jobs 2
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import argparse
 import json
 import sys
 import tempfile
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -57,8 +64,9 @@ def run_one(init: str, planner: str, seed: int, volume_m3: float, sweeps: int | 
 
 
 def run_slumping(init: str, planner: str, seed: int, volume_m3: float, sweeps: int | None, extra: list[str],
-                  repose_deg: float) -> dict:
-    """The same episode in a push-model world whose piles avalanche at ``repose_deg`` after each sweep."""
+                  repose_deg: float | None) -> dict:
+    """The same episode in a push-model world whose piles avalanche at ``repose_deg`` after each sweep
+    (``None``: no avalanche, the push-model world itself)."""
     import time
 
     from planners import HeightMap, PlannerError, emd_mm, grade_errors, push
@@ -79,12 +87,19 @@ def run_slumping(init: str, planner: str, seed: int, volume_m3: float, sweeps: i
             status = "planner_stopped"
             break
         sweep = ep.task.grade(sweep, target)   # as the episode does: a grading task raises the blade
-        current = HeightMap(relax(push(current, sweep).heights_m, ep.grid.resolution_m, repose_deg), ep.grid)
+        current = push(current, sweep)
+        if repose_deg is not None:
+            current = HeightMap(relax(current.heights_m, ep.grid.resolution_m, repose_deg), ep.grid)
         done += 1
     g1 = grade_errors(current, target, ep.grade_tolerance_m)
     return {"planner": planner, "init": init, "seed": seed, "sweeps_done": done, "status": status,
             **{f"initial_{k}": v for k, v in g0.items()}, **{f"final_{k}": v for k, v in g1.items()},
             "initial_emd_mm": e0, "final_emd_mm": emd_mm(current, target), "wall_s": time.perf_counter() - t0}
+
+
+def _call(job):
+    fn, args = job
+    return fn(*args)
 
 
 def main(argv=None) -> int:
@@ -96,18 +111,27 @@ def main(argv=None) -> int:
     ap.add_argument("--sweeps", type=int, default=None)
     ap.add_argument("--set", nargs="*", default=[], help="extra overrides, e.g. task.slope_deg=0.1")
     ap.add_argument("--repose-deg", type=float, default=None, help="piles avalanche at this angle (see above)")
+    ap.add_argument("--loop", action="store_true", help="the push-model world by the plain loop (see above)")
+    ap.add_argument("--jobs", type=int, default=1, help="episodes at a time")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
+    if args.jobs < 1:
+        ap.error(f"--jobs must be at least 1, got {args.jobs}")
     runs = []
     print("| init | planner | seeds | sweeps | RMS mm initial -> final (median) | RMS reduction (median, min-max) | "
           "within 1 cm final | max abs mm final | EMD mm final |\n|---|---|---|---|---|---|---|---|---|", flush=True)
     for init in args.inits:
         for planner in args.planners:
-            if args.repose_deg is None:
-                mine = [run_one(init, planner, s, args.volume_m3, args.sweeps, args.set) for s in args.seeds]
+            if args.repose_deg is None and not args.loop:
+                jobs = [(run_one, (init, planner, s, args.volume_m3, args.sweeps, args.set)) for s in args.seeds]
             else:
-                mine = [run_slumping(init, planner, s, args.volume_m3, args.sweeps, args.set, args.repose_deg)
+                jobs = [(run_slumping, (init, planner, s, args.volume_m3, args.sweeps, args.set, args.repose_deg))
                         for s in args.seeds]
+            if args.jobs == 1:
+                mine = [fn(*a) for fn, a in jobs]
+            else:
+                with ProcessPoolExecutor(args.jobs) as pool:
+                    mine = list(pool.map(_call, jobs))
             runs += mine
             red = np.array([1 - r["final_rms_mm"] / r["initial_rms_mm"] for r in mine])
             med = {k: float(np.median([r[k] for r in mine])) for k in KEYS if isinstance(mine[0][k], float)}

@@ -52,6 +52,10 @@ class Planner:
     #: surface, :attr:`planners.heightmap.Sweep.blade_height_m`); the episode sets it from the task
     #: (``+task=level``, :attr:`sandsim.tasks.Task.grades`). Planners may score sweeps differently then.
     grading: bool = False
+    #: While grading, the blade height rule of the task, ``blade_for(sweep, target) -> metres``
+    #: (:meth:`sandsim.tasks.Task.blade_height_m`); the episode sets it with :attr:`grading`, so a
+    #: planner can predict a grading sweep as it will be executed. ``None`` otherwise.
+    blade_for = None
 
     def __init__(self, name: str | None = None, width_m: float = DEFAULT_SPATULA_WIDTH_M,
                  workspace_m=None, match_tol: float = 1e-9):

@@ -16,6 +16,20 @@
 4. Return the best-scoring candidate. All candidates are scored at once as a candidates x edges
    array (no Python loop over candidates).
 
+Grading (``+task=level``, :attr:`planners.base.Planner.grading`), beyond the paper: with
+``carry_through`` (default on) the chosen sweep is then carried on along its direction, past the end
+the transport map gives it, as far as the predicted squared height error to the target keeps falling.
+A grading blade drops its load into every cell below its edge it passes (:mod:`planners.push_model`),
+so the end the map gives is where a scraping sweep would dump the whole load on one cell, not where a
+grading blade runs empty: for each extension ``k * dx`` (``dx`` one cell, ``k = 0, 1, ...``, at most
+``CARRY_STEPS_MAX`` steps up to the workspace boundary) the grading push model predicts the map ``h_k``
+and the sweep of least ``sum_i (h_k,i - h*_i)^2`` is returned (``k = 0`` on ties). A sweep is carried
+on only when its own end line would receive a pile: when the volume ``R_0`` the model predicts the
+blade still carries there, spread over the end strip (blade width x one cell), stands higher than
+the blade height ``b``. Smaller rests are left where the map sends them: carrying them on buys a
+sub-millimetre gain in the model that grains of a few millimetres do not deliver, and runs the blade
+to the walls, where what it carries piles up (benchmarks/RESULTS.md, "Levelling ... carry-through").
+
 Option beyond the paper (off by default): ``back_offsets_m`` adds, for every sampled edge, candidates
 whose start lies that far *behind* ``X_S,i`` along the edge direction (never leaving the workspace),
 with the same ends. They are scored by the same ``g(T, a)``, so the planner can choose a sweep that
@@ -30,8 +44,13 @@ import numpy as np
 from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner, TargetReached
 from planners.heightmap import HeightMap, Sweep
 from planners.ot import check_solver, transport_plan
+from planners.push_model import grade_with_rest
 
-__all__ = ["OursPlanner", "score_sweeps", "DENSE_SCORE_MAX_PAIRS"]
+__all__ = ["OursPlanner", "score_sweeps", "DENSE_SCORE_MAX_PAIRS", "CARRY_STEPS_MAX"]
+
+#: The most extensions :meth:`OursPlanner.carry_through` tries beyond ``k = 0`` (spaced more widely
+#: than a cell when the workspace boundary lies further away).
+CARRY_STEPS_MAX = 64
 
 
 #: Above this many candidate-edge pairs :func:`score_sweeps` scores the candidates that share a start
@@ -110,14 +129,21 @@ class OursPlanner(Planner):
         back_offsets_m: distances (metres, >= 0) by which every candidate's start is also moved back
             along its edge, each giving a scored candidate; starts stop at the workspace boundary.
             ``(0,)`` (default) is the paper's candidate set; keep 0 in the list to keep its candidates.
+        carry_through: while grading, carry the chosen sweep on past its end while the grading push
+            model's predicted squared height error keeps falling (module docstring,
+            :meth:`carry_through`). No effect on the shaping tasks.
     """
 
     name = "ours"
 
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = "auto",
-                 ot_mode: str = "full", back_offsets_m=(0.0,), alpha_minus_grade: float = 1.0, **kw):
+                 ot_mode: str = "full", back_offsets_m=(0.0,), alpha_minus_grade: float = 1.0,
+                 carry_through: bool = True, **kw):
         super().__init__(**kw)
+        if not isinstance(carry_through, (bool, np.bool_)):
+            raise ValueError(f"planner.carry_through must be true or false, got {carry_through!r}")
+        self.carry_through_on = bool(carry_through)
         if alpha_plus < 0 or alpha_minus < 0 or alpha_minus_grade < 0:
             raise ValueError("planner.alpha_plus, planner.alpha_minus and planner.alpha_minus_grade must be "
                              "non-negative")
@@ -213,4 +239,43 @@ class OursPlanner(Planner):
         start, end = starts[best], ends[best]
         self.last_info = {"plan": plan, "candidate_starts_m": starts, "candidate_ends_m": ends,
                           "scores": scores, "best": best}
-        return Sweep(start, end, self.width_m, meta={"score": float(scores[best]), "n_candidates": int(scores.size)})
+        meta = {"score": float(scores[best]), "n_candidates": int(scores.size)}
+        sweep = Sweep(start, end, self.width_m, meta=meta)
+        if self.grading and self.carry_through_on and self.blade_for is not None:
+            sweep = self.carry_through(sweep, current, target)
+        return sweep
+
+    def carry_through(self, sweep: Sweep, current: HeightMap, target: HeightMap) -> Sweep:
+        """``sweep`` carried on along its direction ``n`` to the end ``X_end + k dx n`` whose grading
+        push-model prediction ``h_k`` has the least ``sum_i (h_k,i - h*_i)^2``, when its own end line
+        would receive a pile taller than the blade height (module docstring); the blade height of
+        each length is :attr:`blade_for`'s. ``dx`` is one cell, or wider so that at most
+        ``CARRY_STEPS_MAX`` steps reach the workspace boundary. ``meta["carried_m"]`` says how far."""
+        n = sweep.direction
+        x_min, x_max, y_min, y_max = self.workspace_for(current)
+        t_max = np.inf
+        for k, (lo, hi) in enumerate(((x_min, x_max), (y_min, y_max))):
+            if n[k] > 1e-12:
+                t_max = min(t_max, (hi - sweep.end_m[k]) / n[k])
+            elif n[k] < -1e-12:
+                t_max = min(t_max, (lo - sweep.end_m[k]) / n[k])
+        t_max = max(float(t_max), 0.0)
+        steps = min(int(np.floor(t_max / current.resolution_m + 1e-9)), CARRY_STEPS_MAX)
+        if steps == 0:
+            return sweep
+        want = target.heights_m
+        best_t, best_loss = 0.0, np.inf
+        for t in np.linspace(0.0, t_max if steps == CARRY_STEPS_MAX else steps * current.resolution_m, steps + 1):
+            trial = Sweep(sweep.start_m, sweep.end_m + t * n, sweep.width_m)
+            blade_m = self.blade_for(trial, target)
+            if blade_m <= 0:  # the blade would scrape the table (the patch leaves the region): no carrying
+                break
+            predicted, rest_m3 = grade_with_rest(current, trial.with_blade_height(blade_m))
+            if t == 0.0 and rest_m3 <= blade_m * sweep.width_m * current.resolution_m:
+                return sweep  # no pile at the end line: leave the sweep where the map sends it
+            loss = float(np.sum((predicted.heights_m - want) ** 2))
+            if loss < best_loss * (1 - 1e-12):
+                best_t, best_loss = float(t), loss
+        if best_t == 0.0:
+            return sweep
+        return Sweep(sweep.start_m, sweep.end_m + best_t * n, sweep.width_m, meta={**sweep.meta, "carried_m": best_t})

@@ -21,7 +21,7 @@ import numpy as np
 
 from planners.heightmap import HeightMap, Sweep
 
-__all__ = ["predicted_ends_m", "push"]
+__all__ = ["predicted_ends_m", "push", "grade_with_rest"]
 
 
 def predicted_ends_m(points_m: np.ndarray, sweep: Sweep, keep_lateral: bool = True) -> np.ndarray:
@@ -38,7 +38,7 @@ def push(heightmap: HeightMap, sweep: Sweep, keep_lateral: bool = True) -> Heigh
     if sweep.length_m <= 0:
         return heightmap
     if sweep.blade_height_m > 0:
-        return _grade(heightmap, sweep, keep_lateral)
+        return grade_with_rest(heightmap, sweep, keep_lateral)[0]
     grid = heightmap.grid
     xy = grid.centres_m()
     h = heightmap.heights_m.ravel().copy()
@@ -54,16 +54,18 @@ def push(heightmap: HeightMap, sweep: Sweep, keep_lateral: bool = True) -> Heigh
     return HeightMap(h.reshape(grid.shape), grid)
 
 
-def _grade(heightmap: HeightMap, sweep: Sweep, keep_lateral: bool) -> HeightMap:
+def grade_with_rest(heightmap: HeightMap, sweep: Sweep, keep_lateral: bool = True) -> tuple[HeightMap, float]:
     """:func:`push` for a blade held ``sweep.blade_height_m`` above the table (module docstring):
-    cut above the edge, fill below it lane by lane, the rest to the end line."""
+    cut above the edge, fill below it lane by lane, the rest to the end line. Also returns the rest:
+    the volume (m^3) the blade still carries at its end line."""
     grid = heightmap.grid
     b = sweep.blade_height_m
     xy = grid.centres_m()
     h = heightmap.heights_m.ravel().copy()
     cells = np.flatnonzero(sweep.in_patch(xy))
     if cells.size == 0:
-        return heightmap
+        return heightmap, 0.0
+    rest = 0.0
     s, lat = sweep.patch_coordinates(xy[cells])
     lane = np.rint(lat / grid.resolution_m).astype(np.int64)
     order = np.lexsort((s, lane))  # by lane, then along the sweep
@@ -87,5 +89,6 @@ def _grade(heightmap: HeightMap, sweep: Sweep, keep_lateral: bool) -> HeightMap:
         if k + 1 == cells.size or lane[k + 1] != lane[k]:  # the lane's end: each parcel's rest to its end
             for d, v in load:
                 h[d] += v
+                rest += v
             load = []
-    return HeightMap(h.reshape(grid.shape), grid)
+    return HeightMap(h.reshape(grid.shape), grid), rest * grid.cell_area_m2

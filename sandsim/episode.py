@@ -153,6 +153,7 @@ def build(cfg: DictConfig) -> Episode:
     if not isinstance(planner, Planner):
         raise ConfigError(f"planner._target_ must build a planners.Planner, got {type(planner).__name__}")
     planner.grading = bool(getattr(task, "grades", False))  # the task holds the blade at its surface
+    planner.blade_for = task.blade_height_m if planner.grading else None
     try:  # a map too large for the memory its transport problems need (sandsim.limits)
         check_memory(grid, size, resolution, planner)
     except ValueError as exc:

@@ -184,3 +184,55 @@ def test_grading_sweep_raises_the_simulated_and_the_robot_blade():
     assert np.allclose(sweep_seg.poses[:, 2, 3], geom.sweep_height_m + 0.005)
     with pytest.raises(PlanningError, match="blade_height_m=.*clearance_height_m"):
         cartesian_segments(_sweep([0.1, 0.2], [0.3, 0.2], blade_height_m=1.0), geom, 0.0, 0.1, 0.2)
+
+
+def test_ours_carries_a_grading_sweep_on_while_the_predicted_error_falls():
+    """A 2 cm ridge before a long run of cells below the plane: the transport map's short edges end
+    the sweep where the grading push model piles the load on one cell; carry-through runs the blade on
+    until the load has filled the low cells, and only while grading."""
+    from planners import OursPlanner
+    from planners.push_model import push
+
+    grid = Grid.for_workspace((0.5, 0.5), 0.02)
+    level = 0.004
+    h = np.full(grid.shape, level)
+    h[3:5, 10:14] = 0.02            # a ridge ...
+    h[5:15, 10:14] = 0.0            # ... and a trench downstream of it
+    h *= 0.004 * grid.n_cells / h.sum()
+    cur = HeightMap(h, grid)
+    tgt = Level().target(cur, np.random.default_rng(0))
+    task = Level()
+
+    def planner(**kw):
+        p = OursPlanner(back_offsets_m=[0.0], **kw)
+        p.grading, p.blade_for = True, task.blade_height_m
+        return p
+
+    def sq_error(sweep):
+        return float(np.sum((push(cur, task.grade(sweep, tgt)).heights_m - tgt.heights_m) ** 2))
+
+    plain = planner(carry_through=False)(cur, tgt, np.random.default_rng(0))
+    carried = planner()(cur, tgt, np.random.default_rng(0))
+    assert np.array_equal(carried.start_m, plain.start_m)
+    assert carried.length_m > plain.length_m + grid.resolution_m / 2 and carried.meta["carried_m"] > 0
+    np.testing.assert_allclose(carried.direction, plain.direction, atol=1e-12)
+    assert sq_error(carried) < sq_error(plain)
+    # no carrying when the sweeps do not grade (the shaping tasks)
+    shaping = OursPlanner(back_offsets_m=[0.0])(cur, tgt, np.random.default_rng(0))
+    assert shaping == OursPlanner(back_offsets_m=[0.0], carry_through=False)(cur, tgt, np.random.default_rng(0))
+    assert "carried_m" not in shaping.meta
+    with pytest.raises(ValueError, match="planner.carry_through must be true or false"):
+        OursPlanner(carry_through="yes")
+
+
+def test_level_benchmark_loop_makes_the_episodes_sweeps():
+    """benchmarks/bench_level.py --loop (the push-model world without per-sweep metrics) ends where the
+    episode does."""
+    from benchmarks.bench_level import run_one, run_slumping
+
+    for planner in ("ours", "diff_map"):
+        a = run_one("gaussian", planner, 1, 4e-3, 6, [])
+        b = run_slumping("gaussian", planner, 1, 4e-3, 6, [], None)
+        assert b["sweeps_done"] == a["sweeps_done"] == 6
+        for key in ("final_rms_mm", "final_max_abs_mm", "final_within_tol", "final_emd_mm"):
+            assert b[key] == pytest.approx(a[key], rel=1e-9, abs=1e-9), (planner, key)

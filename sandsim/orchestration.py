@@ -44,6 +44,11 @@ class ResumeError(RuntimeError):
 #: is the same run)
 METRIC_ONLY_KEYS = (("metrics", "grade_tolerance_m"),)
 
+#: planner settings that act only while the sweeps grade (a task with ``blade: grade``,
+#: ``+task=level``): left out for every other task, where they cannot change the result, so a shaping
+#: run made before one of them existed is the same run
+GRADING_ONLY_KEYS = (("planner", "alpha_minus_grade"), ("planner", "carry_through"))
+
 
 def comparable_config(config: dict) -> dict:
     """The part of a resolved config that decides an episode's result (JSON-normalised)."""
@@ -53,6 +58,11 @@ def comparable_config(config: dict) -> dict:
     for group, key in METRIC_ONLY_KEYS:
         if isinstance(c.get(group), dict):
             c[group].pop(key, None)
+    task = c.get("task")
+    if not (isinstance(task, dict) and task.get("blade") == "grade"):
+        for group, key in GRADING_ONLY_KEYS:
+            if isinstance(c.get(group), dict):
+                c[group].pop(key, None)
     return c
 
 

@@ -467,3 +467,23 @@ def test_resume_accepts_runs_made_before_a_metric_only_setting_existed(tmp_path)
     path.write_text(json.dumps(s))
     with pytest.raises(ResumeError, match="iou_threshold_m"):
         finished_summary(tmp_path / "job", cfg)
+
+
+def test_resume_accepts_shaping_runs_made_before_the_grading_only_planner_settings():
+    """planner.alpha_minus_grade and planner.carry_through act only while the sweeps grade: a shaping
+    run stored without them is the same run (the reproduction study's archive resumes), a levelling
+    run stored without them is not."""
+    from sandsim.orchestration import comparable_config, config_differences
+
+    def stored_and_current(overrides):
+        current = OmegaConf.to_container(_compose([*overrides, "planner=ours", *BASE]), resolve=True)
+        stored = json.loads(json.dumps(current))
+        for key in ("alpha_minus_grade", "carry_through"):
+            del stored["planner"][key]
+        return comparable_config(stored), comparable_config(current)
+
+    assert config_differences(*stored_and_current(["+task=gather"])) == []
+    diff = config_differences(*stored_and_current(["+task=level"]))
+    assert diff == ["planner.alpha_minus_grade: '<absent>' vs 1.0", "planner.carry_through: '<absent>' vs True"]
+    # a level task with the table blade does not grade either
+    assert config_differences(*stored_and_current(["+task=level", "task.blade=table"])) == []

@@ -252,6 +252,30 @@ def test_a_grid_given_on_the_command_line_lists_its_never_started_runs(tmp_path)
     assert "planner=ours" in missing.name and "seed=1" in missing.name     # job 1: ours, seed 1
 
 
+def test_check_rows_reruns_a_row_per_group_and_fails_a_row_off_the_record(material_grid, tmp_path):
+    """benchmarks/reproduction/check_rows.py re-runs one row of each (experiment, planner) group of a
+    runs.csv and exits 1 when a re-run ends more than --tol-mm from the recorded final EMD."""
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.reproduction.check_rows import main, pick_rows
+
+    out = material_grid / "report"
+    if not (out / "runs.csv").is_file():
+        write_report(material_grid)
+    rows = list(csv.DictReader(open(out / "runs.csv")))
+    picked = pick_rows(rows, 1, 0)
+    assert sorted((r["experiment"], r["planner"]) for r in picked) == [("materials", "max_ot"), ("materials", "ours")]
+    assert pick_rows(rows, 1, 0) == picked                      # the same draw for the same seed
+    md = tmp_path / "check.md"
+    assert main(["--runs", str(out / "runs.csv"), "--out", str(tmp_path / "runs"), "--md", str(md)]) == 0
+    assert "2 of 2 rows within 0.5 mm of the record" in md.read_text()
+    bad = tmp_path / "bad.csv"                                  # a record 1 mm off its episode
+    with open(bad, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerow({**picked[0], "final_emd_mm": str(float(picked[0]["final_emd_mm"]) + 1.0)})
+    assert main(["--runs", str(bad), "--out", str(tmp_path / "runs2")]) == 1
+
+
 def test_the_reproduction_record_builds_from_a_study_folder(grid, tmp_path):
     """benchmarks/reproduction/make_record.py on a study folder holding one small push-model 'table1'."""
     sys.path.insert(0, str(ROOT))

@@ -23,12 +23,16 @@ A grading blade drops its load into every cell below its edge it passes (:mod:`p
 so the end the map gives is where a scraping sweep would dump the whole load on one cell, not where a
 grading blade runs empty: for each extension ``k * dx`` (``dx`` one cell, ``k = 0, 1, ...``, at most
 ``CARRY_STEPS_MAX`` steps up to the workspace boundary) the grading push model predicts the map ``h_k``
-and the sweep of least ``sum_i (h_k,i - h*_i)^2`` is returned (``k = 0`` on ties). A sweep is carried
+and the volume ``R_k`` the blade still carries at the end line; the extensions stop where the load is
+spent (``R_k <= 1e-3 R_0``) and end at least ``carry_margin_m`` from the workspace boundary, and of
+those the sweep of least ``sum_i (h_k,i - h*_i)^2`` is returned (``k = 0`` on ties). A sweep is carried
 on only when its own end line would receive a pile: when the volume ``R_0`` the model predicts the
 blade still carries there, spread over the end strip (blade width x one cell), stands higher than
 the blade height ``b``. Smaller rests are left where the map sends them: carrying them on buys a
 sub-millimetre gain in the model that grains of a few millimetres do not deliver, and runs the blade
-to the walls, where what it carries piles up (benchmarks/RESULTS.md, "Levelling ... carry-through").
+to the walls, where what it carries piles up. The margin is for the heap a real blade pushes ahead
+of itself, which the push model does not have: a carry that ends at the wall leaves it there
+(benchmarks/RESULTS.md, "Levelling: carry-through").
 
 Option beyond the paper (off by default): ``back_offsets_m`` adds, for every sampled edge, candidates
 whose start lies that far *behind* ``X_S,i`` along the edge direction (never leaving the workspace),
@@ -132,6 +136,7 @@ class OursPlanner(Planner):
         carry_through: while grading, carry the chosen sweep on past its end while the grading push
             model's predicted squared height error keeps falling (module docstring,
             :meth:`carry_through`). No effect on the shaping tasks.
+        carry_margin_m: the closest a carried sweep's end comes to the workspace boundary, metres.
     """
 
     name = "ours"
@@ -139,11 +144,17 @@ class OursPlanner(Planner):
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = "auto",
                  ot_mode: str = "full", back_offsets_m=(0.0,), alpha_minus_grade: float = 1.0,
-                 carry_through: bool = True, **kw):
+                 carry_through: bool = True, carry_margin_m: float = 0.02, **kw):
         super().__init__(**kw)
         if not isinstance(carry_through, (bool, np.bool_)):
             raise ValueError(f"planner.carry_through must be true or false, got {carry_through!r}")
         self.carry_through_on = bool(carry_through)
+        try:
+            self.carry_margin_m = float(carry_margin_m)
+        except (TypeError, ValueError):
+            self.carry_margin_m = float("nan")
+        if not (np.isfinite(self.carry_margin_m) and self.carry_margin_m >= 0):
+            raise ValueError(f"planner.carry_margin_m must be a non-negative distance in metres, got {carry_margin_m!r}")
         if alpha_plus < 0 or alpha_minus < 0 or alpha_minus_grade < 0:
             raise ValueError("planner.alpha_plus, planner.alpha_minus and planner.alpha_minus_grade must be "
                              "non-negative")
@@ -247,10 +258,11 @@ class OursPlanner(Planner):
 
     def carry_through(self, sweep: Sweep, current: HeightMap, target: HeightMap) -> Sweep:
         """``sweep`` carried on along its direction ``n`` to the end ``X_end + k dx n`` whose grading
-        push-model prediction ``h_k`` has the least ``sum_i (h_k,i - h*_i)^2``, when its own end line
-        would receive a pile taller than the blade height (module docstring); the blade height of
-        each length is :attr:`blade_for`'s. ``dx`` is one cell, or wider so that at most
-        ``CARRY_STEPS_MAX`` steps reach the workspace boundary. ``meta["carried_m"]`` says how far."""
+        push-model prediction ``h_k`` has the least ``sum_i (h_k,i - h*_i)^2``, up to where the load is
+        spent and ``carry_margin_m`` short of the workspace boundary, when its own end line would
+        receive a pile taller than the blade height (module docstring); the blade height of each
+        length is :attr:`blade_for`'s. ``dx`` is one cell, or wider so that at most ``CARRY_STEPS_MAX``
+        steps reach the margin. ``meta["carried_m"]`` says how far."""
         n = sweep.direction
         x_min, x_max, y_min, y_max = self.workspace_for(current)
         t_max = np.inf
@@ -259,7 +271,7 @@ class OursPlanner(Planner):
                 t_max = min(t_max, (hi - sweep.end_m[k]) / n[k])
             elif n[k] < -1e-12:
                 t_max = min(t_max, (lo - sweep.end_m[k]) / n[k])
-        t_max = max(float(t_max), 0.0)
+        t_max = max(float(t_max) - self.carry_margin_m, 0.0)
         steps = min(int(np.floor(t_max / current.resolution_m + 1e-9)), CARRY_STEPS_MAX)
         if steps == 0:
             return sweep
@@ -271,11 +283,15 @@ class OursPlanner(Planner):
             if blade_m <= 0:  # the blade would scrape the table (the patch leaves the region): no carrying
                 break
             predicted, rest_m3 = grade_with_rest(current, trial.with_blade_height(blade_m))
-            if t == 0.0 and rest_m3 <= blade_m * sweep.width_m * current.resolution_m:
-                return sweep  # no pile at the end line: leave the sweep where the map sends it
+            if t == 0.0:
+                if rest_m3 <= blade_m * sweep.width_m * current.resolution_m:
+                    return sweep  # no pile at the end line: leave the sweep where the map sends it
+                rest0_m3 = rest_m3
             loss = float(np.sum((predicted.heights_m - want) ** 2))
             if loss < best_loss * (1 - 1e-12):
                 best_t, best_loss = float(t), loss
+            if rest_m3 <= 1e-3 * rest0_m3:  # the load is spent: further on the blade only cuts
+                break
         if best_t == 0.0:
             return sweep
         return Sweep(sweep.start_m, sweep.end_m + best_t * n, sweep.width_m, meta={**sweep.meta, "carried_m": best_t})

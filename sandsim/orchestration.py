@@ -47,7 +47,7 @@ METRIC_ONLY_KEYS = (("metrics", "grade_tolerance_m"),)
 #: planner settings that act only while the sweeps grade (a task with ``blade: grade``,
 #: ``+task=level``): left out for every other task, where they cannot change the result, so a shaping
 #: run made before one of them existed is the same run
-GRADING_ONLY_KEYS = (("planner", "alpha_minus_grade"), ("planner", "carry_through"))
+GRADING_ONLY_KEYS = (("planner", "alpha_minus_grade"), ("planner", "carry_through"), ("planner", "carry_margin_m"))
 
 
 def comparable_config(config: dict) -> dict:

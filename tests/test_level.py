@@ -223,6 +223,11 @@ def test_ours_carries_a_grading_sweep_on_while_the_predicted_error_falls():
     assert "carried_m" not in shaping.meta
     with pytest.raises(ValueError, match="planner.carry_through must be true or false"):
         OursPlanner(carry_through="yes")
+    with pytest.raises(ValueError, match="planner.carry_margin_m must be a non-negative distance"):
+        OursPlanner(carry_margin_m=-0.01)
+    # the margin: a carried sweep ends at least carry_margin_m inside the workspace
+    far = planner(carry_margin_m=0.2)(cur, tgt, np.random.default_rng(0))
+    assert far.length_m <= carried.length_m and np.all(far.end_m >= 0.2 - 1e-9) and np.all(far.end_m <= 0.3 + 1e-9)
 
 
 def test_level_benchmark_loop_makes_the_episodes_sweeps():

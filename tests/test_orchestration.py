@@ -478,12 +478,13 @@ def test_resume_accepts_shaping_runs_made_before_the_grading_only_planner_settin
     def stored_and_current(overrides):
         current = OmegaConf.to_container(_compose([*overrides, "planner=ours", *BASE]), resolve=True)
         stored = json.loads(json.dumps(current))
-        for key in ("alpha_minus_grade", "carry_through"):
+        for key in ("alpha_minus_grade", "carry_through", "carry_margin_m"):
             del stored["planner"][key]
         return comparable_config(stored), comparable_config(current)
 
     assert config_differences(*stored_and_current(["+task=gather"])) == []
     diff = config_differences(*stored_and_current(["+task=level"]))
-    assert diff == ["planner.alpha_minus_grade: '<absent>' vs 1.0", "planner.carry_through: '<absent>' vs True"]
+    assert diff == ["planner.alpha_minus_grade: '<absent>' vs 1.0", "planner.carry_margin_m: '<absent>' vs 0.02",
+                    "planner.carry_through: '<absent>' vs True"]
     # a level task with the table blade does not grade either
     assert config_differences(*stored_and_current(["+task=level", "task.blade=table"])) == []

@@ -248,7 +248,11 @@ def build(study: Path, record: Path, machine_note: str = "") -> str:
         "bash benchmarks/reproduction/run_study.sh outputs/reproduction     # resumable: run it again to finish",
         "python benchmarks/reproduction/make_record.py outputs/reproduction  # this README, runs.csv, figures",
         "python -m sandsim <overrides of any row of runs.csv>                 # re-run one episode",
+        "python benchmarks/reproduction/check_rows.py --md benchmarks/reproduction/rerun_check.md",
+        "                                  # re-run a drawn row of every preset x planner against the record",
         "```",
+        "",
+        "`rerun_check.md`: the last such check (commit, machine, each row's recorded and re-run final EMD).",
         "",
         f"`{ARCHIVE}` keeps every run folder's summary, metrics, height maps and overrides (`tar -xJf "
         f"{ARCHIVE} -C outputs/` restores `outputs/{study.name}/`, from which `run_study.sh` resumes and "

@@ -9,6 +9,7 @@ alpha_plus: 1.0        # weight of forward agreement max(n_fw . t_edge, 0)
 alpha_minus: 100.0     # weight of the overshoot penalty min(n_fw . t_error, 0)
 alpha_minus_grade: 1.0 # the overshoot weight while sweeps grade (+task=level): a grading blade fills lows instead of piling
 carry_through: true    # while sweeps grade: run the chosen sweep on past its end while the predicted height error falls
+carry_margin_m: 0.02   # ... stopping this far short of the workspace boundary, m
 n_samples: 10          # L, edges sampled from T
 delta_refine_m: 0.02   # spacing of interpolated sweep ends, m
 delta_min_m: 0.03      # shortest sweep, m (null: one cell; the paper leaves it open)

@@ -6,6 +6,7 @@ alpha_plus: 1.0        # weight of forward agreement max(n_fw . t_edge, 0)
 alpha_minus: 100.0     # weight of the overshoot penalty min(n_fw . t_error, 0)
 alpha_minus_grade: 100.0 # the paper has no grading sweeps: the same weight when a task grades
 carry_through: false   # ... and its sweeps end where the transport map sends them
+carry_margin_m: 0.02   # (unused without carry_through)
 n_samples: 10          # L, edges sampled from T
 delta_refine_m: 0.02   # spacing of interpolated sweep ends, m
 delta_min_m: null      # shortest sweep, m (null: one cell; the paper leaves it open)

@@ -91,7 +91,9 @@ def main(argv=None) -> int:
                f"(commit {commit}, {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()})")
     print(verdict)
     if a.md:
-        text = "\n".join([f"# Re-run check of `{a.runs}`", "",
+        shown = Path(a.runs).resolve()
+        shown = shown.relative_to(ROOT) if shown.is_relative_to(ROOT) else shown
+        text = "\n".join([f"# Re-run check of `{shown}`", "",
                           f"`python benchmarks/reproduction/check_rows.py --per-group {a.per_group} --seed {a.seed}`: "
                           f"{verdict}.", "", *lines, ""])
         tmp = Path(a.md).with_suffix(".tmp")

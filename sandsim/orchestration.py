@@ -25,6 +25,9 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from planners.heightmap import Grid
+from planners.ot import resolve_solver
+
 from sandsim.io import atomic_write_json
 
 __all__ = ["run_job", "finished_summary", "ResumeError", "MultirunTally", "comparable_config",
@@ -58,6 +61,17 @@ def comparable_config(config: dict) -> dict:
     for group, key in METRIC_ONLY_KEYS:
         if isinstance(c.get(group), dict):
             c[group].pop(key, None)
+    planner = c.get("planner")
+    if isinstance(planner, dict) and planner.get("solver") == "auto":
+        # solver=auto is the solver it resolves to on this grid (planners.ot.resolve_solver): POT up
+        # to 50 x 50, so runs stored with solver=pot there are the same runs
+        ws = c.get("workspace") if isinstance(c.get("workspace"), dict) else {}
+        try:
+            n_cells = Grid.for_workspace(tuple(ws["size_m"]), float(ws["resolution_m"])).n_cells
+        except (KeyError, TypeError, ValueError):
+            n_cells = None
+        if n_cells is not None:
+            planner["solver"] = resolve_solver("auto", n_cells)
     task = c.get("task")
     if not (isinstance(task, dict) and task.get("blade") == "grade"):
         for group, key in GRADING_ONLY_KEYS:

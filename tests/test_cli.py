@@ -144,7 +144,7 @@ BAD_INPUTS = [
     # maps too large (sandsim.limits): more cells than any map may have, more memory than there is
     (["+task=gather", "workspace.size_m=[1000,1000]", "workspace.resolution_m=0.001"],
      "makes 1e+12 cells, more than the 1,000,000 a height map may have: use a coarser workspace.resolution_m"),
-    (["+task=level", "workspace.size_m=[4,4]", "workspace.resolution_m=0.005"],
+    (["+task=level", "workspace.size_m=[4,4]", "workspace.resolution_m=0.005", "planner.solver=pot"],
      "planner.solver=pot (excess mode, dense cost matrix) needs up to 4.92e+03 GB of memory on workspace.size_m="),
     # target images and arrays
     (["+task=image"], "task.path"),

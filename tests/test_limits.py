@@ -59,11 +59,12 @@ def test_dense_solver_on_200_by_200_refused_stencil_accepted(monkeypatch):
         build(_cfg(*big, "planner.solver=highs"))
     assert build(_cfg(*big, "planner=max_ot", "planner.solver=stencil")).grid.shape == (200, 200)
     assert build(_cfg(*big, "planner.solver=auto")).grid.shape == (200, 200)
-    assert build(_cfg(*big, "planner=ours")).grid.shape == (200, 200)  # pot in excess mode: 19.2 GB
+    assert build(_cfg(*big, "planner=ours", "planner.solver=pot")).grid.shape == (200, 200)  # excess mode: 19.2 GB
     monkeypatch.setenv(MEMORY_ENV, "8")  # OURS's exact solve (19.2 GB) no longer fits; the stencil does
     with pytest.raises(ConfigError, match=r"planner.solver=pot \(excess mode"):
-        build(_cfg(*big, "planner=ours"))
+        build(_cfg(*big, "planner=ours", "planner.solver=pot"))
     assert build(_cfg(*big, "planner=ours", "planner.solver=stencil")).grid.shape == (200, 200)
+    assert build(_cfg(*big, "planner=ours")).grid.shape == (200, 200)  # the shipped solver=auto: the stencil
     # the EMD metric above 50 x 50 is the 32-neighbour stencil: linear in the cells
     metric = ot_memory_bytes(40000, "stencil32", "excess")
     fits = int(40000 * 0.1e9 / metric)
@@ -76,7 +77,8 @@ def test_dense_solver_on_200_by_200_refused_stencil_accepted(monkeypatch):
 def test_memory_refusal_from_the_cli(tmp_path):
     out = tmp_path / "run"
     env = dict(os.environ, PYTHONUNBUFFERED="1", **{MEMORY_ENV: "40"})
-    r = subprocess.run([sys.executable, "-m", "sandsim", "+task=level", "planner=max_ot", "backend=push_model",
+    r = subprocess.run([sys.executable, "-m", "sandsim", "+task=level", "planner=max_ot", "planner.solver=pot",
+                        "backend=push_model",
                         "workspace.size_m=[2,2]", "workspace.resolution_m=0.01", f"hydra.run.dir={out}"],
                        cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]

@@ -488,3 +488,21 @@ def test_resume_accepts_shaping_runs_made_before_the_grading_only_planner_settin
                     "planner.carry_through: '<absent>' vs True"]
     # a level task with the table blade does not grade either
     assert config_differences(*stored_and_current(["+task=level", "task.blade=table"])) == []
+
+
+def test_solver_auto_compares_as_the_solver_it_resolves_to_on_the_grid():
+    """The shipped planner.solver=auto is POT up to 50 x 50 cells: a run stored with solver=pot there
+    (the reproduction study's) is the same run; on a larger grid auto is the stencil, a different run."""
+    from sandsim.orchestration import comparable_config, config_differences
+
+    def stored_and_current(overrides):
+        current = OmegaConf.to_container(_compose([*overrides, "planner=ours", *BASE]), resolve=True)
+        assert current["planner"]["solver"] == "auto"
+        stored = json.loads(json.dumps(current))
+        stored["planner"]["solver"] = "pot"
+        return comparable_config(stored), comparable_config(current)
+
+    assert config_differences(*stored_and_current(["+task=gather"])) == []                       # 25 x 25
+    assert config_differences(*stored_and_current(["+task=gather", "workspace.size_m=[1,1]"])) == []  # 50 x 50
+    assert config_differences(*stored_and_current(["+task=gather", "workspace.size_m=[2,2]"])) == [
+        "planner.solver: 'pot' vs 'stencil'"]

@@ -19,5 +19,5 @@ delta_refine_m: 0.02
 delta_min_m: 0.03
 ot_mode: excess
 back_offsets_m: [0.0, 0.04, 0.08, 0.16, 0.32]
-solver: pot
+solver: auto              # pot up to 50 x 50, the stencil above (planner/ours.yaml)
 width_m: 0.07

@@ -2,4 +2,4 @@
 _target_: planners.MaxOTPlanner
 name: max_ot
 width_m: 0.07
-solver: pot            # pot | highs | clarabel | stencil | stencil32 | auto (planners/ot.py; see planner/ours.yaml)
+solver: auto           # pot | highs | clarabel | stencil | stencil32 | auto (planners/ot.py; see planner/ours.yaml)

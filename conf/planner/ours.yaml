@@ -14,8 +14,7 @@ n_samples: 10          # L, edges sampled from T
 delta_refine_m: 0.02   # spacing of interpolated sweep ends, m
 delta_min_m: 0.03      # shortest sweep, m (null: one cell; the paper leaves it open)
 width_m: 0.07          # spatula width, m
-solver: pot            # pot | highs | clarabel | stencil | stencil32 | auto (pot up to 2500 cells, stencil above;
-                       # the default for large maps once the reproduction study is complete: a changed
-                       # default would make the study's finished runs differ in configuration)
+solver: auto           # pot | highs | clarabel | stencil | stencil32 | auto (pot up to 2500 cells = 50 x 50,
+                       # the 16-neighbour stencil above; runs stored with pot on such grids are the same runs)
 ot_mode: excess        # full (the paper) | excess (same cost, no zero-length 'stay' edges)
 back_offsets_m: [0.0, 0.04, 0.08, 0.16, 0.32]  # also start this far back along each edge, m ([0.0]: the paper)

@@ -6,13 +6,14 @@ Hydra's launchers do the looping (basic: in order; ``hydra/launcher=joblib``: lo
 1. in a multirun, skips the job when its folder already holds a finished run of the same
    configuration (``summary.json``; ``resume=false`` turns this off), so re-running a multirun into the
    same ``hydra.sweep.dir`` redoes only what is missing. A finished run of a *different* configuration
-   in the folder is never overwritten;
+   in the folder is never overwritten: the job is refused, and ``refused.json`` beside it says why;
 2. adds the :class:`~sandsim.rerun_log.RerunLogger` when ``rerun.enabled`` (writes ``run.rrd``);
 3. runs the episode (:func:`sandsim.episode.run`) and prints one line per finished job.
 
 A failed job in a multirun leaves ``failed.json`` (the world failed, the configuration was invalid, or
 the episode raised) and the multirun goes on; :class:`MultirunTally` prints the count of finished,
-failed and unfinished jobs at the end and exits non-zero when any failed.
+refused, failed and unfinished jobs at the end and exits non-zero when any was refused, failed or is
+unfinished.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ __all__ = ["run_job", "finished_summary", "ResumeError", "MultirunTally", "compa
            "SKIPPED", "FINISHED", "FAILED"]
 
 SKIPPED, FINISHED, FAILED = "skipped", "finished", "failed"
+#: written beside a job folder's summary.json when a multirun refuses to resume it (ResumeError)
+REFUSED_FILE = "refused.json"
 
 #: top-level config keys that do not change an episode's result (ignored when comparing runs)
 NON_RESULT_KEYS = ("callbacks", "progress", "resume", "rerun")
@@ -156,13 +159,16 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
             done = finished_summary(out, cfg)
         except ResumeError as exc:
             print(f"sandsim: error: {exc}", file=sys.stderr)
+            # the other configuration's summary.json stays; the tally counts the job as refused
+            atomic_write_json(out / REFUSED_FILE, {"status": "refused", "error": str(exc)})
             return FAILED, None
         if done is not None:
+            (out / REFUSED_FILE).unlink(missing_ok=True)
             print(f"skipped (finished earlier): {one_line(done)}  -> {out}", flush=True)
             return SKIPPED, done
     if multirun:
         # a rerun replaces an earlier failure; stale files must not outlive it
-        for stale in ("failed.json", "summary.json"):
+        for stale in ("failed.json", "summary.json", REFUSED_FILE):
             (out / stale).unlink(missing_ok=True)
     job_cfg = with_rerun(cfg, out)
     if multirun and "sandsim.sim.runtime" in sys.modules:
@@ -240,14 +246,17 @@ def _write_failure(out: Path, cfg: DictConfig, status: str, exc: BaseException) 
 
 
 def tally(sweep_dir) -> dict[str, list[str]]:
-    """Job folders under ``sweep_dir`` by state: finished (summary.json), failed (failed.json),
-    unfinished (a Hydra job folder with neither)."""
-    out: dict[str, list[str]] = {FINISHED: [], FAILED: [], "unfinished": []}
+    """Job folders under ``sweep_dir`` by state: refused (refused.json: it holds a finished run of
+    another configuration, kept), finished (summary.json), failed (failed.json), unfinished (a Hydra
+    job folder with none of them)."""
+    out: dict[str, list[str]] = {FINISHED: [], "refused": [], FAILED: [], "unfinished": []}
     root = Path(sweep_dir)
     if not root.is_dir():
         return out
     for d in sorted(p for p in root.iterdir() if p.is_dir()):
-        if (d / "summary.json").is_file():
+        if (d / REFUSED_FILE).is_file():
+            out["refused"].append(d.name)
+        elif (d / "summary.json").is_file():
             out[FINISHED].append(d.name)
         elif (d / "failed.json").is_file():
             out[FAILED].append(d.name)
@@ -270,12 +279,17 @@ class MultirunTally(_HydraCallback):
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = config.hydra.sweep.dir
         t = tally(sweep_dir)
-        print(f"sandsim multirun {sweep_dir}: {len(t[FINISHED])} finished, {len(t[FAILED])} failed, "
+        refused = f"{len(t['refused'])} refused, " if t["refused"] else ""
+        print(f"sandsim multirun {sweep_dir}: {len(t[FINISHED])} finished, {refused}{len(t[FAILED])} failed, "
               f"{len(t['unfinished'])} unfinished. Report: python -m sandsim.report {sweep_dir}", flush=True)
+        for name in t["refused"]:
+            print(f"  refused: {name} holds a finished run of another configuration (see "
+                  f"{Path(sweep_dir) / name / REFUSED_FILE}; a new hydra.sweep.dir, or resume=false to replace it)",
+                  flush=True)
         for name in t[FAILED]:
             print(f"  failed: {name} (see {Path(sweep_dir) / name / 'failed.json'})", flush=True)
         for name in t["unfinished"]:
             print(f"  unfinished: {name} (the same command with hydra.sweep.dir={sweep_dir} runs it again)",
                   flush=True)
-        if t[FAILED] or t["unfinished"]:
+        if t[FAILED] or t["unfinished"] or t["refused"]:
             sys.exit(1)

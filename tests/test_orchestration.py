@@ -205,9 +205,18 @@ def test_run_job_skips_finished_and_refuses_other_configs(tmp_path, capsys):
         finished_summary(tmp_path, other)
     assert run_job(other, tmp_path, multirun=True)[0] == FAILED
     assert (tmp_path / "summary.json").read_bytes() == before  # never overwritten
-    # resume=false runs it again; a single (non-multirun) run never skips
+    # ... and the refusal is on record: the multirun's tally counts the job as refused, not finished
+    from sandsim import orchestration
+    assert "sweeps: 2 vs 3" in json.loads((tmp_path / "refused.json").read_text())["error"]
+    t = orchestration.tally(tmp_path.parent)
+    assert tmp_path.name in t["refused"] and tmp_path.name not in t[FINISHED]
+    assert run_job(cfg, tmp_path, multirun=True)[0] == SKIPPED      # its own config again: no refusal left
+    assert not (tmp_path / "refused.json").exists()
+    run_job(other, tmp_path, multirun=True)
+    # resume=false runs it again (and clears the refusal); a single (non-multirun) run never skips
     assert run_job(_compose(["+task=gather", "planner=max_ot", "sweeps=2", "resume=false",
                              "rerun.enabled=false", *BASE]), tmp_path, multirun=True)[0] == FINISHED
+    assert not (tmp_path / "refused.json").exists()
     assert run_job(cfg, tmp_path, multirun=False)[0] == FINISHED
 
 
@@ -450,6 +459,12 @@ def test_tally_lists_unfinished_runs_and_sets_the_exit_status(tmp_path, capsys):
     assert "1 finished, 0 failed, 1 unfinished" in out and "unfinished: 1_cut" in out
     (tmp_path / "1_cut" / "summary.json").write_text("{}")
     MultirunTally().on_multirun_end(cfg)  # everything finished: no exit
+    (tmp_path / "0_done" / "refused.json").write_text("{}")  # a finished run of another configuration
+    with pytest.raises(SystemExit) as stop:
+        MultirunTally().on_multirun_end(cfg)
+    assert stop.value.code == 1
+    out = capsys.readouterr().out
+    assert "1 finished, 1 refused, 0 failed, 0 unfinished" in out and "refused: 0_done holds a finished run" in out
 
 
 def test_resume_accepts_runs_made_before_a_metric_only_setting_existed(tmp_path):

@@ -21,6 +21,6 @@ for preset in ${PRESETS:-table1 letters table2 materials}; do
   echo "== $preset start $(date -u +%FT%TZ) load $(cut -d' ' -f1-3 /proc/loadavg)" | tee -a "$OUT/study.log"
   "$PY" -m sandsim -m "+experiment=$preset" backend=sim hydra/launcher=joblib hydra.launcher.n_jobs=2 \
       progress=false rerun.enabled=false "hydra.sweep.dir=$OUT/$preset" 2>&1 | tee -a "$OUT/$preset.log" \
-      | grep -E "multirun|error" || true
+      | grep -E "multirun|error|refused:|failed:|unfinished:" || true
   echo "== $preset end $(date -u +%FT%TZ) load $(cut -d' ' -f1-3 /proc/loadavg)" | tee -a "$OUT/study.log"
 done

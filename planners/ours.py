@@ -114,6 +114,19 @@ def _score_dense(starts_m, ends_m, width_m, src_xy_m, tgt_xy_m, mass, alpha_plus
     return np.einsum("ce,e->c", inside * r, mass)
 
 
+def _ray_length_m(x0: np.ndarray, u: np.ndarray, workspace_m) -> float:
+    """How far (metres, >= 0) the ray ``x0 + t u`` (``u`` a unit direction) runs before it leaves the
+    rectangle ``workspace_m = (x_min, x_max, y_min, y_max)``."""
+    x_min, x_max, y_min, y_max = workspace_m
+    t_max = np.inf
+    for k, (lo, hi) in enumerate(((x_min, x_max), (y_min, y_max))):
+        if u[k] > 1e-12:
+            t_max = min(t_max, (hi - x0[k]) / u[k])
+        elif u[k] < -1e-12:
+            t_max = min(t_max, (lo - x0[k]) / u[k])
+    return max(float(t_max), 0.0)
+
+
 class OursPlanner(Planner):
     """The next-best-sweep planner; defaults are the paper's (Sec. IV-C).
 
@@ -217,15 +230,7 @@ class OursPlanner(Planner):
             return [0.0]
         if workspace_m is None:
             raise ValueError("OursPlanner.candidates: back_offsets_m needs the workspace bounds")
-        x_min, x_max, y_min, y_max = workspace_m
-        t_max = np.inf
-        for k, (lo, hi) in enumerate(((x_min, x_max), (y_min, y_max))):
-            step = -u[k]
-            if step > 1e-12:
-                t_max = min(t_max, (hi - x0[k]) / step)
-            elif step < -1e-12:
-                t_max = min(t_max, (lo - x0[k]) / step)
-        t_max = max(float(t_max), 0.0)
+        t_max = _ray_length_m(x0, -u, workspace_m)
         return sorted({min(b, t_max) for b in self.back_offsets_m})
 
     def _plan(self, current: HeightMap, target: HeightMap, rng: np.random.Generator) -> Sweep:
@@ -264,14 +269,7 @@ class OursPlanner(Planner):
         length is :attr:`blade_for`'s. ``dx`` is one cell, or wider so that at most ``CARRY_STEPS_MAX``
         steps reach the margin. ``meta["carried_m"]`` says how far."""
         n = sweep.direction
-        x_min, x_max, y_min, y_max = self.workspace_for(current)
-        t_max = np.inf
-        for k, (lo, hi) in enumerate(((x_min, x_max), (y_min, y_max))):
-            if n[k] > 1e-12:
-                t_max = min(t_max, (hi - sweep.end_m[k]) / n[k])
-            elif n[k] < -1e-12:
-                t_max = min(t_max, (lo - sweep.end_m[k]) / n[k])
-        t_max = max(float(t_max) - self.carry_margin_m, 0.0)
+        t_max = max(_ray_length_m(sweep.end_m, n, self.workspace_for(current)) - self.carry_margin_m, 0.0)
         steps = min(int(np.floor(t_max / current.resolution_m + 1e-9)), CARRY_STEPS_MAX)
         if steps == 0:
             return sweep

@@ -26,6 +26,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from sandsim.io import atomic_write_text  # noqa: E402
 
 
 def pick_rows(rows: list[dict], per_group: int, seed: int) -> list[dict]:
@@ -96,9 +99,7 @@ def main(argv=None) -> int:
         text = "\n".join([f"# Re-run check of `{shown}`", "",
                           f"`python benchmarks/reproduction/check_rows.py --per-group {a.per_group} --seed {a.seed}`: "
                           f"{verdict}.", "", *lines, ""])
-        tmp = Path(a.md).with_suffix(".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, a.md)
+        atomic_write_text(a.md, text)
     return 1 if bad else 0
 
 

@@ -4,7 +4,8 @@ OURS (:mod:`planners.ours`) ranks candidate sweeps by the proxy score ``g(T, a)`
 map and never checks what a sweep would do to the EMD. LOOKAHEAD keeps OURS's candidates and adds
 others, predicts the next height map of each with the adaptive :class:`~planners.sweep_model.SweepModel`
 (fitted online to the sweeps it has seen executed, through :meth:`LookaheadPlanner.observe`), and
-returns the candidate with the lowest predicted ``W1(h~_pred, h~_T)`` (:func:`planners.metrics.emd_mm`).
+returns the candidate with the lowest predicted value ``W1(h~_pred, h~_T) + trap(h~_pred)``
+(:func:`planners.metrics.emd_mm`; ``trap`` below).
 
 Candidates, per call:
 
@@ -13,6 +14,13 @@ Candidates, per call:
 2. ``n_excess_candidates`` DIFF-MAP-style pairs: a start drawn from the excess map
    ``max(h~_S - h~_T, 0)``, an end from the lack map ``max(h~_T - h~_S, 0)``, each also with its start
    backed off along the pair's direction by ``back_offsets_m`` (cut at the workspace).
+
+``trap`` prices what a sweep is predicted to pile against the walls, where a blade cannot follow:
+``trap_weight * sum_{i in B} (h~_pred,i - h~_i)^+ * D_i`` (mm), over the cells ``B`` within
+``wall_band_m`` of the grid's edge, with ``D_i`` the distance to the nearest cell the target fills.
+Material there is never collected again (the fitted ``wall_keep`` is 1 on the simulator), so its
+transport distance stays in every later EMD, while the next map's EMD counts it once like any other
+material. On OURS's gather-from-uniform episodes such material made 44 % of the final EMD.
 
 The choice is conservative by default (``margin_mm="auto"``): the candidate with the best proxy score
 (OURS's choice) is kept unless another one is predicted to end at least ``margin_mm`` lower, with
@@ -60,6 +68,8 @@ class LookaheadPlanner(Planner):
             :class:`~planners.sweep_model.SweepModelParams` fields; ``None``: its default prior).
         alpha_plus, alpha_minus, n_samples, delta_refine_m, delta_min_m, ot_mode, back_offsets_m,
         solver: OURS's candidate generation (:class:`~planners.ours.OursPlanner`).
+        wall_band_m: cells whose centre lies this close to the grid's edge count as against a wall (m).
+        trap_weight: weight of the wall-band term ``trap`` (0: off; the value is the plain predicted EMD).
     """
 
     name = "lookahead"
@@ -68,8 +78,13 @@ class LookaheadPlanner(Planner):
                  margin_mm="auto", adaptive: bool = True, memory: int = 20, prior: dict | None = None,
                  alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = 0.03, ot_mode: str = "excess",
-                 back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32), solver: str = "auto", **kw):
+                 back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32), solver: str = "auto", wall_band_m: float = 0.02,
+                 trap_weight: float = 10.0, **kw):
         super().__init__(**kw)
+        for key, value in (("wall_band_m", wall_band_m), ("trap_weight", trap_weight)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+                raise ValueError(f"planner.{key} must be a non-negative number, got {value!r}")
+        self.wall_band_m, self.trap_weight = float(wall_band_m), float(trap_weight)
         for key, value, low in (("n_candidates", n_candidates, 1), ("n_excess_candidates", n_excess_candidates, 0),
                                 ("beam", beam, 1), ("memory", memory, 1)):
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
@@ -85,8 +100,8 @@ class LookaheadPlanner(Planner):
         try:
             prior_params = SweepModelParams(**prior) if prior else None
         except TypeError:
-            raise ValueError(f"planner.prior: unknown keys in {dict(prior)!r}; valid: residue_m, spill_per_m, "
-                             "repose_deg, ahead_m") from None
+            raise ValueError(f"planner.prior: unknown keys in {dict(prior)!r}; valid: "
+                             f"{', '.join(SweepModelParams.__dataclass_fields__)}") from None
         self.n_candidates, self.n_excess_candidates = int(n_candidates), int(n_excess_candidates)
         self.horizon, self.beam = int(horizon), int(beam)
         self.ours = OursPlanner(alpha_plus=alpha_plus, alpha_minus=alpha_minus, n_samples=n_samples,
@@ -118,15 +133,20 @@ class LookaheadPlanner(Planner):
     def _plan(self, current: HeightMap, target: HeightMap, rng: np.random.Generator) -> Sweep:
         starts, ends, proxy, n_ours = self._candidates(current, target, rng)
         preds = [self.model.predict(current, Sweep(a, b, self.width_m)) for a, b in zip(starts, ends)]
-        value = np.array([emd_mm(p, target) for p in preds])
+        trap = self._trap_cost(current, target)
+        predicted_emd = np.array([emd_mm(p, target) for p in preds])
+        trap_mm = np.array([trap(p) for p in preds])
+        value = predicted_emd + trap_mm
         first_value = value.copy()
         if self.horizon == 2:
             for k in np.argsort(value, kind="stable")[: self.beam]:
                 if preds[k].is_empty:
                     continue
                 s2, e2, _, _ = self._candidates(preds[k], target, rng)
-                second = [emd_mm(self.model.predict(preds[k], Sweep(a, b, self.width_m)), target)
-                          for a, b in zip(s2, e2)]
+                second = []
+                for a, b in zip(s2, e2):
+                    p2 = self.model.predict(preds[k], Sweep(a, b, self.width_m))
+                    second.append(emd_mm(p2, target) + trap(p2))
                 value[k] = min(value[k], min(second))
             keep = np.argsort(first_value, kind="stable")[: self.beam]
             mask = np.full(value.shape, np.inf)
@@ -137,11 +157,39 @@ class LookaheadPlanner(Planner):
         if n_ours and value[0] - value[best] <= margin:   # candidate 0 is the proxy-best (OURS's choice)
             best = 0
         self.last_info = {"candidate_starts_m": starts, "candidate_ends_m": ends, "scores": proxy,
-                          "predicted_emd_mm": first_value, "best": best, "margin_mm": margin,
+                          "predicted_emd_mm": predicted_emd, "trap_mm": trap_mm, "value_mm": first_value,
+                          "best": best, "margin_mm": margin,
                           "model": self.model.describe()}
         return Sweep(starts[best], ends[best], self.width_m,
-                     meta={"predicted_emd_mm": float(first_value[best]), "n_candidates": int(len(starts)),
+                     meta={"predicted_emd_mm": float(predicted_emd[best]), "trap_mm": float(trap_mm[best]),
+                           "n_candidates": int(len(starts)),
                            "model": self.model.describe()})
+
+    def _trap_cost(self, current: HeightMap, target: HeightMap):
+        """``trap(pred)``, mm: ``trap_weight * sum_{i in B} (p~_i - c~_i)^+ * D_i``, the new share of the
+        material in the wall band ``B`` (cells whose centre lies within ``wall_band_m`` of the grid's
+        edge) times its distance ``D_i`` to the nearest cell the target fills. A blade cannot get between
+        a wall and the grains against it, so what a sweep piles into the band stays there (its transport
+        distance is paid in every later EMD); the EMD of the next map alone counts it like any other
+        material at that distance."""
+        if self.trap_weight == 0 or self.wall_band_m == 0:
+            return lambda pred: 0.0
+        grid = current.grid
+        xy = grid.centres_m()
+        x0, x1, y0, y1 = grid.extent_m
+        edge = np.min(np.stack([xy[:, 0] - x0, x1 - xy[:, 0], xy[:, 1] - y0, y1 - xy[:, 1]]), axis=0)
+        band = np.flatnonzero(edge <= self.wall_band_m + LENGTH_TOL_M)
+        tgt = target.normalised()
+        filled = xy[tgt > 1e-3 * tgt.max()]
+        dist_mm = 1000.0 * np.min(np.linalg.norm(xy[band, None, :] - filled[None, :, :], axis=2), axis=1)
+        if not dist_mm.any():
+            return lambda pred: 0.0
+        now = current.normalised()[band]
+        weight = self.trap_weight
+
+        def trap(pred: HeightMap) -> float:
+            return weight * float(np.maximum(pred.normalised()[band] - now, 0.0) @ dist_mm)
+        return trap
 
     # -- candidates ---------------------------------------------------------------------------------
 

@@ -7,17 +7,20 @@ avalanches. :class:`SweepModel` predicts, for a sweep from ``X_start`` along ``n
 ``L``, each patch cell ``i`` (height ``h_i``, along-sweep coordinate ``s_i``, lateral ``l_i``; cells
 have equal areas, so heights stand for volumes):
 
-* ``min(h_i, residue_m)`` stays in cell ``i`` (the loose grains a blade leaves on the table);
+* ``min(h_i, residue_m)`` stays in cell ``i`` (the loose grains a blade leaves on the table); in a
+  cell on the grid's edge (against a wall) ``max(min(h_i, residue_m), wall_keep * h_i)`` stays: a
+  blade kept off the walls cannot reach the grains against them;
 * of the collected rest ``c_i = h_i - min(h_i, residue_m)``, the fraction
   ``exp(-spill_per_m * (L - s_i))`` reaches the end: it lands at ``X_i + (L - s_i) n_fw + ahead_m n_fw`` (the push model's prediction, moved
   ``ahead_m`` in front of the blade's face);
-* the rest leaks sideways, half to each side, just outside the blade (lateral offset
-  ``+-(w/2 + res/2)``) halfway between ``s_i`` and ``L``;
+* the rest leaks sideways, half to each side, outside the blade (lateral offset
+  ``+-(w/2 + res/2 + spill_out_m)``) halfway between ``s_i`` and ``L``; where that lies beyond a
+  wall it lands in the wall's cell;
 * then every slope steeper than ``repose_deg`` between 4-neighbour cells relaxes (explicit
   avalanche iterations, ``flux = max(0, h_i - h_j - tan(repose) dx) / 5``, mass conserving; walls
   are closed) until no step exceeds the angle by more than 0.1 mm.
 
-With ``residue_m = spill_per_m = ahead_m = 0`` and ``repose_deg = 90`` it is the push model.
+With ``residue_m = spill_per_m = ahead_m = wall_keep = 0`` and ``repose_deg = 90`` it is the push model.
 
 It adapts online: :meth:`SweepModel.observe` adds, for each parameter set of a fixed grid, the misfit
 ``sum |h~_pred - h~_after|`` (L1 between the normalised predicted and observed maps, dimensionless,
@@ -48,6 +51,8 @@ class SweepModelParams:
     spill_per_m: float = 0.0    # side-spill rate of the carried load, 1/m
     repose_deg: float = 90.0    # deposits steeper than this avalanche (90: never), degrees
     ahead_m: float = 0.0        # the deposit lands this far in front of the blade's end, metres
+    spill_out_m: float = 0.0    # spill lands this much further out than just beside the blade, metres
+    wall_keep: float = 0.0      # fraction of a wall cell's material the blade cannot reach (it keeps off walls)
 
     def __post_init__(self):
         if not (np.isfinite(self.residue_m) and self.residue_m >= 0):
@@ -58,6 +63,10 @@ class SweepModelParams:
             raise ValueError(f"sweep model repose_deg must be in (0, 90] degrees, got {self.repose_deg!r}")
         if not (np.isfinite(self.ahead_m) and self.ahead_m >= 0):
             raise ValueError(f"sweep model ahead_m must be non-negative metres, got {self.ahead_m!r}")
+        if not 0.0 <= self.wall_keep <= 1.0:
+            raise ValueError(f"sweep model wall_keep must be a fraction in [0, 1], got {self.wall_keep!r}")
+        if not (np.isfinite(self.spill_out_m) and self.spill_out_m >= 0):
+            raise ValueError(f"sweep model spill_out_m must be non-negative metres, got {self.spill_out_m!r}")
 
 
 #: the fitted parameter grid: residue_m x spill_per_m x repose_deg x ahead_m
@@ -66,6 +75,8 @@ DEFAULT_GRID = {
     "spill_per_m": (0.0, 1.0, 2.5, 5.0, 10.0),
     "repose_deg": (20.0, 27.0, 33.0, 40.0, 50.0, 90.0),
     "ahead_m": (0.0, 0.02),
+    "spill_out_m": (0.0, 0.02),
+    "wall_keep": (0.0, 1.0),
 }
 #: before any observation: loose grains, some spill, a sand-like slope
 DEFAULT_PRIOR = SweepModelParams(residue_m=0.0002, spill_per_m=1.0, repose_deg=33.0, ahead_m=0.0)
@@ -144,6 +155,10 @@ class SweepModel:
         m = h[moving]
         dist = sweep.length_m - s[moving]
         h[moving] = np.minimum(m, p.residue_m)
+        if p.wall_keep > 0:
+            i, j = np.divmod(np.flatnonzero(moving), grid.shape[1])
+            wall = (i == 0) | (j == 0) | (i == grid.shape[0] - 1) | (j == grid.shape[1] - 1)
+            h[moving] = np.where(wall, np.maximum(h[moving], p.wall_keep * m), h[moving])
         carried = m - h[moving]
         arrive = carried * np.exp(-p.spill_per_m * dist)
         spilled = carried - arrive
@@ -151,7 +166,7 @@ class SweepModel:
         dest, mass = [ends], [arrive]
         if p.spill_per_m > 0:
             mid = sweep.start_m + (0.5 * (s[moving] + sweep.length_m))[:, None] * n
-            side = sweep.width_m / 2 + res / 2
+            side = sweep.width_m / 2 + res / 2 + p.spill_out_m
             dest += [mid + side * t, mid - side * t]
             mass += [0.5 * spilled, 0.5 * spilled]
         i, j = grid.cell_index(np.concatenate(dest))          # clipped onto the grid: walls keep it

@@ -154,6 +154,8 @@ def test_lookahead_is_deterministic_and_horizon_two_plans():
     ({"prior": {"residue_m": -0.001}}, "residue_m"), ({"prior": {"repose_deg": 0}}, "repose_deg"),
     ({"n_candidates": 2.5}, "planner.n_candidates"), ({"ot_mode": "half"}, "mode"),
     ({"margin_mm": -1}, "planner.margin_mm"), ({"margin_mm": "big"}, "planner.margin_mm"),
+    ({"trap_weight": -1}, "planner.trap_weight"), ({"wall_band_m": "wide"}, "planner.wall_band_m"),
+    ({"prior": {"wall_keep": 2.0}}, "wall_keep"), ({"prior": {"spill_out_m": -0.01}}, "spill_out_m"),
 ])
 def test_bad_options_name_the_setting(kwargs, setting):
     with pytest.raises(ValueError, match=setting.replace(".", r"\.")):
@@ -179,3 +181,53 @@ def test_the_episode_shows_every_executed_sweep_to_the_planner(tmp_path):
         assert b2 is a                                    # the next sweep starts from what was observed
     assert all(push(b, s).heights_m.tolist() == a.heights_m.tolist() for b, s, a in seen)  # push world
     assert ep.planner.model.params == SweepModelParams(0.0, 0.0, 90.0, 0.0)  # it learned the push model
+
+
+def test_fit_recovers_the_wall_and_spill_distance_parameters():
+    """Sweeps that run beside and away from the walls: ``wall_keep`` and ``spill_out_m`` are found exactly."""
+    true = SweepModelParams(0.0005, 5.0, 33.0, 0.02, spill_out_m=0.02, wall_keep=1.0)
+    rng = np.random.default_rng(5)
+    model = SweepModel()
+    x, y = np.meshgrid(*GRID.axes_m(), indexing="ij")
+    for _ in range(6):
+        h = np.where(rng.uniform(size=GRID.shape) < 0.5, 0.004, 0.002) * (1 + 0 * x)
+        side = rng.uniform(0.05, 0.1)        # the blade runs this far from the wall x = 0.5
+        a = np.array([0.5 - side, rng.uniform(0.0, 0.1)])
+        b = np.array([0.5 - side, rng.uniform(0.3, 0.45)])
+        before, sweep = HeightMap(h, GRID), Sweep(a, b)
+        model.observe(before, sweep, model.predict(before, sweep, true))
+        wall = Sweep(np.array([rng.uniform(0.1, 0.4), 0.0]), np.array([rng.uniform(0.1, 0.4), 0.3]))
+        model.observe(before, wall, model.predict(before, wall, true))
+    assert model.params == true
+
+
+def test_a_blade_kept_off_the_walls_leaves_the_wall_cells_alone():
+    h = np.full(GRID.shape, 0.003)
+    hm = HeightMap(h, GRID)
+    sweep = Sweep(np.array([0.25, 0.0]), np.array([0.25, 0.3]))      # from the wall y = 0
+    model = SweepModel()
+    keep = model.predict(hm, sweep, SweepModelParams(wall_keep=1.0)).heights_m
+    free = model.predict(hm, sweep, SweepModelParams()).heights_m
+    assert keep[12, 0] == pytest.approx(0.003) and free[12, 0] == 0.0
+    assert keep.sum() == pytest.approx(h.sum()) and free.sum() == pytest.approx(h.sum())
+
+
+def test_the_wall_band_term_prices_new_material_against_the_walls_by_its_distance_to_the_target():
+    x, y = np.meshgrid(*GRID.axes_m(), indexing="ij")
+    tgt = HeightMap(np.where((np.abs(x - 0.25) < 0.03) & (np.abs(y - 0.25) < 0.03), 0.01, 0.0), GRID)
+    cur_h = np.full(GRID.shape, 0.002)
+    cur = HeightMap(cur_h, GRID)
+    p = LookaheadPlanner(trap_weight=2.0)
+    trap = p._trap_cost(cur, tgt)
+    assert trap(cur) == 0.0
+    moved = cur_h.copy()
+    moved[12, 12] -= 0.001                          # from the middle into the wall cell (24, 12)
+    moved[24, 12] += 0.001
+    share = 0.001 / cur_h.sum()
+    dist_mm = 1000 * (GRID.axes_m()[0][24] - GRID.axes_m()[0][13])   # nearest filled cell: (13, 12)
+    assert trap(HeightMap(moved, GRID)) == pytest.approx(2.0 * share * dist_mm, rel=1e-9)
+    inward = cur_h.copy()                            # material leaving the band costs nothing
+    inward[24, 12] -= 0.001
+    inward[12, 12] += 0.001
+    assert trap(HeightMap(inward, GRID)) == 0.0
+    assert LookaheadPlanner(trap_weight=0.0)._trap_cost(cur, tgt)(HeightMap(moved, GRID)) == 0.0

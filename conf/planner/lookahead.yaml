@@ -10,6 +10,8 @@ beam: 4                   # first sweeps expanded when horizon=2
 margin_mm: auto           # keep the proxy-best (OURS) sweep unless another is predicted this much better (auto: the model's recent error)
 adaptive: true            # fit the sweep model to the observed sweeps (false: the prior throughout)
 memory: 20                # observed sweeps the fit uses
+wall_band_m: 0.02         # cells this close to the grid's edge are against a wall (a blade cannot follow grains there)
+trap_weight: 10.0         # weight of the predicted new material in that band x its distance to the target (0: off)
 prior: null               # sweep-model parameters before any observation (null: planners.sweep_model.DEFAULT_PRIOR)
 # OURS's candidate generation (as planner=ours)
 alpha_plus: 1.0

@@ -1,0 +1,5 @@
+# @package _global_
+# Issue 12's LOOKAHEAD-vs-OURS study (conf/experiment/la_*.yaml): gather from uniform, 50 sweeps (the paper's budget).
+defaults:
+  - /task: gather
+  - override /init: uniform

@@ -51,7 +51,7 @@ class SweepModelParams:
     spill_per_m: float = 0.0    # side-spill rate of the carried load, 1/m
     repose_deg: float = 90.0    # deposits steeper than this avalanche (90: never), degrees
     ahead_m: float = 0.0        # the deposit lands this far in front of the blade's end, metres
-    spill_out_m: float = 0.0    # spill lands this much further out than just beside the blade, metres
+    spill_out_m: float = 0.02   # spill lands this much further out than just beside the blade, metres
     wall_keep: float = 0.0      # fraction of a wall cell's material the blade cannot reach (it keeps off walls)
 
     def __post_init__(self):
@@ -75,11 +75,11 @@ DEFAULT_GRID = {
     "spill_per_m": (0.0, 1.0, 2.5, 5.0, 10.0),
     "repose_deg": (20.0, 27.0, 33.0, 40.0, 50.0, 90.0),
     "ahead_m": (0.0, 0.02),
-    "spill_out_m": (0.0, 0.02),
+    "spill_out_m": (0.02,),     # fitted 0.02 (of 0 and 0.02) on every sand episode; fixed to halve the fit's cost
     "wall_keep": (0.0, 1.0),
 }
 #: before any observation: loose grains, some spill, a sand-like slope
-DEFAULT_PRIOR = SweepModelParams(residue_m=0.0002, spill_per_m=1.0, repose_deg=33.0, ahead_m=0.0)
+DEFAULT_PRIOR = SweepModelParams(residue_m=0.0002, spill_per_m=1.0, repose_deg=33.0, ahead_m=0.0, spill_out_m=0.02)
 
 
 def relax(heights_m: np.ndarray, cell_m: float, repose_deg: float, tol_m: float = 1e-4,

@@ -185,9 +185,9 @@ def test_the_episode_shows_every_executed_sweep_to_the_planner(tmp_path):
 
 def test_fit_recovers_the_wall_and_spill_distance_parameters():
     """Sweeps that run beside and away from the walls: ``wall_keep`` and ``spill_out_m`` are found exactly."""
-    true = SweepModelParams(0.0005, 5.0, 33.0, 0.02, spill_out_m=0.02, wall_keep=1.0)
+    true = SweepModelParams(0.0005, 5.0, 33.0, 0.02, spill_out_m=0.04, wall_keep=1.0)
     rng = np.random.default_rng(5)
-    model = SweepModel()
+    model = SweepModel(grid={**DEFAULT_GRID, "spill_out_m": (0.0, 0.02, 0.04)})
     x, y = np.meshgrid(*GRID.axes_m(), indexing="ij")
     for _ in range(6):
         h = np.where(rng.uniform(size=GRID.shape) < 0.5, 0.004, 0.002) * (1 + 0 * x)
@@ -231,3 +231,20 @@ def test_the_wall_band_term_prices_new_material_against_the_walls_by_its_distanc
     inward[12, 12] += 0.001
     assert trap(HeightMap(inward, GRID)) == 0.0
     assert LookaheadPlanner(trap_weight=0.0)._trap_cost(cur, tgt)(HeightMap(moved, GRID)) == 0.0
+
+
+@pytest.mark.parametrize("bundle, task, init, sweeps", [("gather_uniform", "gather", "uniform", 50),
+                                                        ("gather_blob4", "gather", "blob4", 50),
+                                                        ("sep2_blob1", "sep2", "blob1", 30),
+                                                        ("sep4_uniform", "sep4", "uniform", 50)])
+def test_the_study_bundles_compose_the_issues_tasks_with_the_papers_budgets(bundle, task, init, sweeps):
+    from hydra import compose, initialize_config_dir
+
+    from sandsim.episode import build
+
+    conf = str((__import__("pathlib").Path(__file__).resolve().parent.parent / "conf"))
+    with initialize_config_dir(config_dir=conf, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[f"+la_task={bundle}", "planner=lookahead",
+                                                       "backend=push_model", "progress=false"])
+    assert (cfg.task.name, cfg.init.name) == (task, init)
+    assert build(cfg).sweeps == sweeps

@@ -56,9 +56,9 @@ def _groups_in_root_defaults() -> set[str]:
 
 # -- composing -----------------------------------------------------------------------------------
 
-# experiment and nominal are global-package groups (presets that set several groups), tested on their own
+# experiment, nominal and la_task are global-package groups (presets that set several groups), tested on their own
 GROUPS = sorted(p.name for p in CONF.iterdir()
-                if p.is_dir() and p.name not in ("hydra", "experiment", "nominal"))
+                if p.is_dir() and p.name not in ("hydra", "experiment", "nominal", "la_task"))
 
 
 @pytest.mark.parametrize("group", GROUPS)

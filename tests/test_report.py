@@ -313,3 +313,35 @@ def test_report_shows_the_grading_metrics_of_a_levelling_grid(tmp_path):
 
     with Image.open(sweep / "report" / "fig_task_level_blob4.png") as img:
         assert img.width > 1.4 * 1100
+
+
+def test_the_lookahead_record_pairs_the_planners_seed_by_seed(tmp_path):
+    """benchmarks/lookahead/make_record.py on issue 12's sand preset cut down (one task, 2 seeds, 3 sweeps,
+    push model): one row per task with both planners' medians, the verdict, and runs.csv with plan_ms."""
+    from benchmarks.lookahead.make_record import build, compare, wall_part_mm
+
+    study = tmp_path / "study"
+    r = _cli("-m", "+experiment=la_sand", "+la_task=sep2_blob1", "seed=0,1", "backend=push_model", "sweeps=3",
+             "progress=false", "rerun.enabled=false", f"hydra.sweep.dir={study / 'la_sand'}")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "4 finished, 0 failed, 0 unfinished" in r.stdout
+    text = build(study, tmp_path / "record")
+    records = collect_runs(study / "la_sand")
+    (row,) = compare(records)
+    finals = {(x.key("planner"), x.key("seed")): x.key("final_emd_mm") for x in records}
+    assert row["n"] == 2 and row["budget"] == 3 and (row["task"], row["init"]) == ("sep2", "blob1")
+    assert row["la_mm"] == pytest.approx(np.median([finals[("lookahead", s)] for s in (0, 1)]))
+    assert row["ours_mm"] == pytest.approx(np.median([finals[("ours", s)] for s in (0, 1)]))
+    assert f"| sep2 | blob1 | 2 | 3 | {row['la_mm']:.2f} | {row['ours_mm']:.2f} |" in text
+    assert "la_letters: not run yet" in text
+    rows = list(csv.DictReader(open(tmp_path / "record" / "runs.csv")))
+    assert len(rows) == 4 and all(float(x["plan_ms_max"]) >= float(x["plan_ms_median"]) > 0 for x in rows)
+    assert all("+la_task=sep2_blob1" in x["overrides"] for x in rows)
+    target = np.zeros((25, 25))
+    target[12, 12] = 0.01
+    corner = np.zeros((25, 25))
+    corner[0, 0] = 0.01                              # everything in the corner cell, against two walls
+    for name, final, expected in (("same", target, 0.0), ("corner", corner, np.hypot(12, 12) * 20.0)):
+        (tmp_path / name).mkdir()
+        np.savez(tmp_path / name / "heightmaps.npz", final=final, target=target, resolution_m=0.02)
+        assert wall_part_mm(tmp_path / name) == pytest.approx(expected, abs=1e-9)

@@ -18,7 +18,7 @@ Reads ``<study>/{la_sand,la_letters,la_materials}`` and writes into the record f
   material x task with "beats OURS" (``median_LA < median_OURS``), and LOOKAHEAD's planning time per
   sweep (``plan_ms`` of ``metrics.csv``: median and worst, per preset).
 
-Only pairs where both planners finished count; unfinished runs are listed.
+Only pairs where both planners finished count; the presets not yet complete and the failed runs are listed.
 """
 
 from __future__ import annotations
@@ -52,6 +52,30 @@ def _curve(r) -> np.ndarray:
     return np.asarray(read_curves(r.path)["emd_mm"], dtype=float)
 
 
+def _plan_ms(r) -> np.ndarray:
+    """``plan_ms`` of every sweep of a finished run (row 0, the initial map, has none)."""
+    with open(r.path / "metrics.csv", newline="", encoding="utf-8") as f:
+        return np.array([float(row["plan_ms"]) for row in csv.DictReader(f)][1:])
+
+
+def wall_part_mm(run_dir: Path) -> float:
+    """The part of the final EMD (mm) that the material in the outer cell ring (against the walls)
+    carries: ``sum_{i in ring} sum_j P*_ij |X_i - X_j|`` of the exact optimal plan ``P*`` between the
+    normalised final and target maps (POT on the full grid)."""
+    import ot
+
+    with np.load(run_dir / "heightmaps.npz") as z:
+        final, target, res = z["final"], z["target"], float(z["resolution_m"])
+    nx, ny = final.shape
+    xy = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"), -1).reshape(-1, 2) * res * 1000.0
+    cost = ot.dist(xy, xy, metric="euclidean")
+    plan = ot.emd(final.ravel() / final.sum(), target.ravel() / target.sum(), cost)
+    ring = np.zeros(final.shape, bool)
+    ring[[0, -1], :] = True
+    ring[:, [0, -1]] = True
+    return float((plan * cost).sum(axis=1)[ring.ravel()].sum())
+
+
 def compare(records) -> list[dict]:
     """Per (task, init, material): the paired LOOKAHEAD / OURS statistics (see the module docstring)."""
     runs: dict[tuple, dict[str, dict]] = {}
@@ -73,12 +97,14 @@ def compare(records) -> list[dict]:
         median_curve = np.median(np.stack([c[:n] for c in curves]), axis=0)
         reach = np.flatnonzero(median_curve <= med_ours)
         budget = int(la[0].key("sweeps"))
-        plan = np.concatenate([np.asarray(read_curves(r.path)["plan_ms"], float)[1:] for r in la])
+        plan = np.concatenate([_plan_ms(r) for r in la])
         out.append({"task": key[0], "init": key[1], "material": key[2], "n": len(common), "budget": budget,
                     "la_mm": med_la, "ours_mm": med_ours, "change": med_la / med_ours - 1.0,
                     "wins": sum(a.key("final_emd_mm") < b.key("final_emd_mm") for a, b in zip(la, ours)),
                     "reach_sweep": int(reach[0]) if reach.size else None,
-                    "plan_ms_median": float(np.median(plan)), "plan_ms_max": float(plan.max())})
+                    "plan_ms_median": float(np.median(plan)), "plan_ms_max": float(plan.max()),
+                    "la_wall_mm": float(np.median([wall_part_mm(r.path) for r in la])),
+                    "ours_wall_mm": float(np.median([wall_part_mm(r.path) for r in ours]))})
     return out
 
 
@@ -102,12 +128,17 @@ def build(study: Path, record: Path) -> str:
             continue
         recs = collect_runs(folder)
         records += recs
-        missing += [f"{preset}: {r.name} ({r.state})" for r in recs if r.state != "finished"]
+        states = {}
+        for r in recs:
+            states[r.state] = states.get(r.state, 0) + 1
+        if set(states) != {"finished"}:
+            missing.append(f"{preset}: " + ", ".join(f"{v} {k}" for k, v in sorted(states.items())))
+        missing += [f"{preset}: {r.name} (failed)" for r in recs if r.state == "failed"]
     table = runs_csv(records)
     rows = list(csv.reader(io.StringIO(table)))
     rows[0] += ["plan_ms_median", "plan_ms_max"]
     for line, r in zip(rows[1:], records):
-        plan = np.asarray(read_curves(r.path)["plan_ms"], float)[1:] if r.state == "finished" else np.array([])
+        plan = _plan_ms(r) if r.state == "finished" else np.array([])
         line += [f"{np.median(plan):.1f}", f"{plan.max():.1f}"] if plan.size else ["", ""]
         per_run.append(line)
     buf = io.StringIO()
@@ -123,10 +154,15 @@ def build(study: Path, record: Path) -> str:
              "Re-run any row of `runs.csv` with `python -m sandsim <overrides>`.", "",
              "## Sand: the issue's five tasks (same seeds and targets for both planners)", "",
              "| task | init | runs per planner | budget | LOOKAHEAD median final EMD (mm) | OURS | change | "
-             "LOOKAHEAD better on | verdict |", "|---|---|---|---|---|---|---|---|---|"]
+             "LOOKAHEAD better on | wall-ring part, LOOKAHEAD / OURS (mm) | verdict |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for s in sand:
         lines.append(f"| {s['task']} | {s['init']} | {s['n']} | {s['budget']} | {s['la_mm']:.2f} | {s['ours_mm']:.2f} | "
-                     f"{100 * s['change']:+.1f} % | {s['wins']} of {s['n']} | {_verdict(s)} |")
+                     f"{100 * s['change']:+.1f} % | {s['wins']} of {s['n']} | {s['la_wall_mm']:.1f} / "
+                     f"{s['ours_wall_mm']:.1f} | {_verdict(s)} |")
+    lines += ["", "The wall-ring part is the share of the final EMD carried by the material in the outer cell "
+              "ring, against the walls, where the blade (kept two grain diameters off them) cannot collect it "
+              "(`wall_part_mm`: the median over seeds of the exact plan's cost from those cells)."]
     lines += ["", "## Gravel, grit and wood chips (the planner is given no material setting)", "",
               "| material | task | init | runs per planner | LOOKAHEAD (mm) | OURS (mm) | change | beats OURS |",
               "|---|---|---|---|---|---|---|---|"]

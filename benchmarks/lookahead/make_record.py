@@ -9,7 +9,8 @@ Reads ``<study>/{la_sand,la_letters,la_materials}`` and writes into the record f
 * ``README.md``: per task, the median final EMD of LOOKAHEAD and of shipped OURS over the same seeds
   and targets, LOOKAHEAD's change against OURS, and the issue's two criteria:
 
-  - *20 % below*: ``median_LA <= 0.8 * median_OURS``;
+  - *20 % below*: ``median_LA <= 0.8 * median_OURS`` (the table also gives the median over seeds of
+    the per-seed change ``LA_s / OURS_s - 1``, and on how many seeds LOOKAHEAD ended lower);
   - *60 % of the sweeps*: the first sweep ``k`` at which LOOKAHEAD's median curve (the median over
     seeds of ``emd_mm`` after ``k`` sweeps) is at or below OURS's median final EMD, and whether
     ``k <= 0.6 * budget``;
@@ -101,6 +102,8 @@ def compare(records) -> list[dict]:
         out.append({"task": key[0], "init": key[1], "material": key[2], "n": len(common), "budget": budget,
                     "la_mm": med_la, "ours_mm": med_ours, "change": med_la / med_ours - 1.0,
                     "wins": sum(a.key("final_emd_mm") < b.key("final_emd_mm") for a, b in zip(la, ours)),
+                    "paired_change": float(np.median([a.key("final_emd_mm") / b.key("final_emd_mm") - 1.0
+                                                      for a, b in zip(la, ours)])),
                     "reach_sweep": int(reach[0]) if reach.size else None,
                     "plan_ms_median": float(np.median(plan)), "plan_ms_max": float(plan.max()),
                     "la_wall_mm": float(np.median([wall_part_mm(r.path) for r in la])),
@@ -114,8 +117,8 @@ def _verdict(row: dict) -> str:
     k = row["reach_sweep"]
     if k is not None and k <= 0.6 * row["budget"]:
         return f"60 % of the sweeps: **met** (sweep {k} of {row['budget']})"
-    where = "never within the budget" if k is None else f"at sweep {k} of {row['budget']}"
-    return f"not met (OURS's median final EMD reached {where})"
+    where = "not reached within the budget" if k is None else f"reached at sweep {k} of {row['budget']}"
+    return f"not met (OURS's median final EMD {where})"
 
 
 def build(study: Path, record: Path) -> str:
@@ -154,11 +157,12 @@ def build(study: Path, record: Path) -> str:
              "Re-run any row of `runs.csv` with `python -m sandsim <overrides>`.", "",
              "## Sand: the issue's five tasks (same seeds and targets for both planners)", "",
              "| task | init | runs per planner | budget | LOOKAHEAD median final EMD (mm) | OURS | change | "
-             "LOOKAHEAD better on | wall-ring part, LOOKAHEAD / OURS (mm) | verdict |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "LOOKAHEAD better on | median per-seed change | wall-ring part, LOOKAHEAD / OURS (mm) | verdict |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in sand:
         lines.append(f"| {s['task']} | {s['init']} | {s['n']} | {s['budget']} | {s['la_mm']:.2f} | {s['ours_mm']:.2f} | "
-                     f"{100 * s['change']:+.1f} % | {s['wins']} of {s['n']} | {s['la_wall_mm']:.1f} / "
+                     f"{100 * s['change']:+.1f} % | {s['wins']} of {s['n']} | {100 * s['paired_change']:+.1f} % | "
+                     f"{s['la_wall_mm']:.1f} / "
                      f"{s['ours_wall_mm']:.1f} | {_verdict(s)} |")
     lines += ["", "The wall-ring part is the share of the final EMD carried by the material in the outer cell "
               "ring, against the walls, where the blade (kept two grain diameters off them) cannot collect it "

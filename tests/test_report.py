@@ -334,6 +334,7 @@ def test_the_lookahead_record_pairs_the_planners_seed_by_seed(tmp_path):
     assert row["ours_mm"] == pytest.approx(np.median([finals[("ours", s)] for s in (0, 1)]))
     assert f"| sep2 | blob1 | 2 | 3 | {row['la_mm']:.2f} | {row['ours_mm']:.2f} |" in text
     assert "la_letters: not run yet" in text
+    assert (tmp_path / "record" / "fig_sep2_blob1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = list(csv.DictReader(open(tmp_path / "record" / "runs.csv")))
     assert len(rows) == 4 and all(float(x["plan_ms_max"]) >= float(x["plan_ms_median"]) > 0 for x in rows)
     assert all("+la_task=sep2_blob1" in x["overrides"] for x in rows)

@@ -6,6 +6,7 @@ Reads ``<study>/{la_sand,la_letters,la_materials}`` and writes into the record f
 
 * ``runs.csv``: one row per episode (:func:`sandsim.report.runs_csv`; its ``overrides`` column re-runs
   the row: ``python -m sandsim <overrides>``), plus ``plan_ms_median`` and ``plan_ms_max`` of the run;
+* ``fig_<task>_<init>.png``: the EMD and IoU curves of both planners per sand task;
 * ``README.md``: per task, the median final EMD of LOOKAHEAD and of shipped OURS over the same seeds
   and targets, LOOKAHEAD's change against OURS, and the issue's two criteria:
 
@@ -37,8 +38,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from sandsim.io import atomic_write_text  # noqa: E402
-from sandsim.report import collect_runs, read_curves, runs_csv  # noqa: E402
+from sandsim.io import atomic_write_bytes, atomic_write_text  # noqa: E402
+from sandsim.report import collect_runs, figure_png, read_curves, runs_csv  # noqa: E402
 
 PRESETS = ("la_sand", "la_letters", "la_materials")
 CHALLENGER, SHIPPED = "lookahead", "ours"
@@ -99,7 +100,8 @@ def compare(records) -> list[dict]:
         reach = np.flatnonzero(median_curve <= med_ours)
         budget = int(la[0].key("sweeps"))
         plan = np.concatenate([_plan_ms(r) for r in la])
-        out.append({"task": key[0], "init": key[1], "material": key[2], "n": len(common), "budget": budget,
+        out.append({"runs": la + ours, "task": key[0], "init": key[1], "material": key[2], "n": len(common),
+                    "budget": budget,
                     "la_mm": med_la, "ours_mm": med_ours, "change": med_la / med_ours - 1.0,
                     "wins": sum(a.key("final_emd_mm") < b.key("final_emd_mm") for a, b in zip(la, ours)),
                     "paired_change": float(np.median([a.key("final_emd_mm") / b.key("final_emd_mm") - 1.0
@@ -164,6 +166,12 @@ def build(study: Path, record: Path) -> str:
                      f"{100 * s['change']:+.1f} % | {s['wins']} of {s['n']} | {100 * s['paired_change']:+.1f} % | "
                      f"{s['la_wall_mm']:.1f} / "
                      f"{s['ours_wall_mm']:.1f} | {_verdict(s)} |")
+    for s in sand:
+        name = f"fig_{s['task']}_{s['init']}.png"
+        png = figure_png(s["runs"], f"{s['task']} from {s['init']}, sand: LOOKAHEAD vs OURS")
+        atomic_write_bytes(record / name, png)
+    lines += ["", "Curves (median and 5-95 % band over the runs): " + ", ".join(
+        f"[{s['task']} from {s['init']}](fig_{s['task']}_{s['init']}.png)" for s in sand) + "."]
     lines += ["", "The wall-ring part is the share of the final EMD carried by the material in the outer cell "
               "ring, against the walls, where the blade (kept two grain diameters off them) cannot collect it "
               "(`wall_part_mm`: the median over seeds of the exact plan's cost from those cells)."]

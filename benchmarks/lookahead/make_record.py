@@ -156,7 +156,9 @@ def build(study: Path, record: Path) -> str:
     lines = ["# Issue 12: LOOKAHEAD against shipped OURS on the simulator", "",
              f"Study commit {(study / 'commit').read_text().strip() if (study / 'commit').is_file() else '?'}; "
              f"record built on {platform.node()} ({platform.machine()}, {_cores()} cores). "
-             "Re-run any row of `runs.csv` with `python -m sandsim <overrides>`.", "",
+             "Re-run any row of `runs.csv` with `python -m sandsim <overrides>`. Made with `bash "
+             "benchmarks/lookahead/run_study.sh OUT`, then `python benchmarks/lookahead/make_record.py OUT`; "
+             "the findings are discussed in benchmarks/RESULTS.md (\"Sweep model gap\").", "",
              "## Sand: the issue's five tasks (same seeds and targets for both planners)", "",
              "| task | init | runs per planner | budget | LOOKAHEAD median final EMD (mm) | OURS | change | "
              "LOOKAHEAD better on | median per-seed change | wall-ring part, LOOKAHEAD / OURS (mm) | verdict |",

@@ -93,10 +93,12 @@ def relax(heights_m: np.ndarray, cell_m: float, repose_deg: float, tol_m: float 
     for _ in range(max_iter):
         dx = h[1:, :] - h[:-1, :]          # step from cell (i) to (i+1) along axis 0
         dy = h[:, 1:] - h[:, :-1]
-        fx = np.sign(dx) * np.maximum(np.abs(dx) - limit, 0.0) / 5.0   # flux from the higher cell
-        fy = np.sign(dy) * np.maximum(np.abs(dy) - limit, 0.0) / 5.0
-        if max(np.abs(fx).max(initial=0.0), np.abs(fy).max(initial=0.0)) * 5.0 <= tol_m:
+        ex = np.maximum(np.abs(dx) - limit, 0.0)   # excess over the angle; |flux| = excess / 5
+        ey = np.maximum(np.abs(dy) - limit, 0.0)
+        if max(ex.max(initial=0.0) / 5.0, ey.max(initial=0.0) / 5.0) * 5.0 <= tol_m:
             break
+        fx = np.sign(dx) * ex / 5.0                # flux from the higher cell
+        fy = np.sign(dy) * ey / 5.0
         h[1:, :] -= fx
         h[:-1, :] += fx
         h[:, 1:] -= fy
@@ -141,43 +143,74 @@ class SweepModel:
     def predict(self, heightmap: HeightMap, sweep: Sweep, params: SweepModelParams | None = None) -> HeightMap:
         """The predicted map after ``sweep`` (volume conserved exactly)."""
         p = self.params if params is None else params
-        if sweep.length_m <= 0:
+        geom = self._geometry(heightmap, sweep)
+        if geom is None:
             return heightmap
+        return self._settle(geom, self._deposit(geom, p), p)
+
+    @staticmethod
+    def _geometry(heightmap: HeightMap, sweep: Sweep) -> dict | None:
+        """What a prediction needs that does not depend on the parameters (``None``: nothing moves)."""
+        if sweep.length_m <= 0:
+            return None
         grid = heightmap.grid
-        res = grid.resolution_m
         xy = grid.centres_m()
-        h = heightmap.heights_m.ravel().copy()
-        s, lat = sweep.patch_coordinates(xy)
+        h = heightmap.heights_m.ravel()
+        s, _ = sweep.patch_coordinates(xy)
         moving = sweep.in_patch(xy) & (h > 0)
         if not moving.any():
-            return heightmap
+            return None
+        i, j = np.divmod(np.flatnonzero(moving), grid.shape[1])
+        return {"grid": grid, "h": h, "moving": moving, "m": h[moving], "xy": xy[moving], "s": s[moving],
+                "dist": sweep.length_m - s[moving], "sweep": sweep,
+                "wall": (i == 0) | (j == 0) | (i == grid.shape[0] - 1) | (j == grid.shape[1] - 1)}
+
+    @staticmethod
+    def _deposit(geom: dict, p: SweepModelParams) -> np.ndarray:
+        """The flat map after the blade has moved the material, before any avalanche."""
+        grid, sweep, moving, m, dist = geom["grid"], geom["sweep"], geom["moving"], geom["m"], geom["dist"]
+        res = grid.resolution_m
         n, t = sweep.direction, sweep.normal
-        m = h[moving]
-        dist = sweep.length_m - s[moving]
+        h = geom["h"].copy()
         h[moving] = np.minimum(m, p.residue_m)
         if p.wall_keep > 0:
-            i, j = np.divmod(np.flatnonzero(moving), grid.shape[1])
-            wall = (i == 0) | (j == 0) | (i == grid.shape[0] - 1) | (j == grid.shape[1] - 1)
-            h[moving] = np.where(wall, np.maximum(h[moving], p.wall_keep * m), h[moving])
+            h[moving] = np.where(geom["wall"], np.maximum(h[moving], p.wall_keep * m), h[moving])
         carried = m - h[moving]
         arrive = carried * np.exp(-p.spill_per_m * dist)
         spilled = carried - arrive
-        ends = xy[moving] + (dist + p.ahead_m)[:, None] * n
+        ends = geom["xy"] + (dist + p.ahead_m)[:, None] * n
         dest, mass = [ends], [arrive]
         if p.spill_per_m > 0:
-            mid = sweep.start_m + (0.5 * (s[moving] + sweep.length_m))[:, None] * n
+            mid = sweep.start_m + (0.5 * (geom["s"] + sweep.length_m))[:, None] * n
             side = sweep.width_m / 2 + res / 2 + p.spill_out_m
             dest += [mid + side * t, mid - side * t]
             mass += [0.5 * spilled, 0.5 * spilled]
         i, j = grid.cell_index(np.concatenate(dest))          # clipped onto the grid: walls keep it
         np.add.at(h, i * grid.shape[1] + j, np.concatenate(mass))
-        out = relax(h.reshape(grid.shape), res, p.repose_deg)
+        return h
+
+    @staticmethod
+    def _settle(geom: dict, deposited: np.ndarray, p: SweepModelParams) -> HeightMap:
+        grid = geom["grid"]
+        out = relax(deposited.reshape(grid.shape), grid.resolution_m, p.repose_deg)
         return HeightMap(np.maximum(out, 0.0), grid)
 
     def misfits(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> np.ndarray:
-        """L1 misfit of the normalised prediction against ``after`` for every grid parameter set."""
+        """L1 misfit of the normalised prediction against ``after`` for every grid parameter set (the
+        deposit before the avalanche is computed once for the parameter sets that differ only in
+        ``repose_deg``)."""
         obs = after.normalised()
-        return np.array([np.abs(self.predict(before, sweep, c).normalised() - obs).sum() for c in self.candidates])
+        geom = self._geometry(before, sweep)
+        if geom is None:
+            return np.full(len(self.candidates), np.abs(before.normalised() - obs).sum())
+        deposits: dict[tuple, np.ndarray] = {}
+        out = np.empty(len(self.candidates))
+        for k, c in enumerate(self.candidates):
+            key = (c.residue_m, c.spill_per_m, c.ahead_m, c.spill_out_m, c.wall_keep)
+            if key not in deposits:
+                deposits[key] = self._deposit(geom, c)
+            out[k] = np.abs(self._settle(geom, deposits[key], c).normalised() - obs).sum()
+        return out
 
     def observe(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> SweepModelParams:
         """Add one executed sweep and refit; returns the parameters now in use."""

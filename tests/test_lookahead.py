@@ -248,3 +248,13 @@ def test_the_study_bundles_compose_the_issues_tasks_with_the_papers_budgets(bund
                                                        "backend=push_model", "progress=false"])
     assert (cfg.task.name, cfg.init.name) == (task, init)
     assert build(cfg).sweeps == sweeps
+
+
+def test_the_fit_shares_deposits_without_changing_a_misfit():
+    """``misfits`` builds one deposit per parameter set up to ``repose_deg``; each value must equal the
+    L1 misfit of a prediction made on its own, to the last bit."""
+    model = SweepModel()
+    for before, sweep, after in _transitions(SweepModelParams(0.0005, 5.0, 33.0, 0.02, wall_keep=1.0), 2, seed=7):
+        direct = np.array([np.abs(model.predict(before, sweep, c).normalised() - after.normalised()).sum()
+                           for c in model.candidates])
+        np.testing.assert_array_equal(model.misfits(before, sweep, after), direct)

@@ -33,7 +33,7 @@ uses ``prior``. Only height maps are used: nothing about the material is known t
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from itertools import product
 
 import numpy as np
@@ -69,7 +69,7 @@ class SweepModelParams:
             raise ValueError(f"sweep model spill_out_m must be non-negative metres, got {self.spill_out_m!r}")
 
 
-#: the fitted parameter grid: residue_m x spill_per_m x repose_deg x ahead_m
+#: the fitted parameter grid: the product of these values, one tuple per SweepModelParams field
 DEFAULT_GRID = {
     "residue_m": (0.0, 0.0002, 0.0005, 0.001, 0.002),
     "spill_per_m": (0.0, 1.0, 2.5, 5.0, 10.0),
@@ -79,7 +79,7 @@ DEFAULT_GRID = {
     "wall_keep": (0.0, 1.0),
 }
 #: before any observation: loose grains, some spill, a sand-like slope
-DEFAULT_PRIOR = SweepModelParams(residue_m=0.0002, spill_per_m=1.0, repose_deg=33.0, ahead_m=0.0, spill_out_m=0.02)
+DEFAULT_PRIOR = SweepModelParams(residue_m=0.0002, spill_per_m=1.0, repose_deg=33.0, ahead_m=0.0)
 
 
 def relax(heights_m: np.ndarray, cell_m: float, repose_deg: float, tol_m: float = 1e-4,
@@ -95,6 +95,7 @@ def relax(heights_m: np.ndarray, cell_m: float, repose_deg: float, tol_m: float 
         dy = h[:, 1:] - h[:, :-1]
         ex = np.maximum(np.abs(dx) - limit, 0.0)   # excess over the angle; |flux| = excess / 5
         ey = np.maximum(np.abs(dy) - limit, 0.0)
+        # max |flux| * 5 with |flux| = excess / 5: the earlier test on the fluxes, bit for bit
         if max(ex.max(initial=0.0) / 5.0, ey.max(initial=0.0) / 5.0) * 5.0 <= tol_m:
             break
         fx = np.sign(dx) * ex / 5.0                # flux from the higher cell
@@ -206,7 +207,7 @@ class SweepModel:
         deposits: dict[tuple, np.ndarray] = {}
         out = np.empty(len(self.candidates))
         for k, c in enumerate(self.candidates):
-            key = (c.residue_m, c.spill_per_m, c.ahead_m, c.spill_out_m, c.wall_keep)
+            key = replace(c, repose_deg=90.0)     # every parameter but the one the avalanche uses
             if key not in deposits:
                 deposits[key] = self._deposit(geom, c)
             out[k] = np.abs(self._settle(geom, deposits[key], c).normalised() - obs).sum()

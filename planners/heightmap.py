@@ -13,11 +13,12 @@ Conventions (used everywhere in sandsim):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Grid", "HeightMap", "Sweep", "EmptyHeightMapError", "DEFAULT_SPATULA_WIDTH_M"]
+__all__ = ["Grid", "HeightMap", "Sweep", "EmptyHeightMapError", "DEFAULT_SPATULA_WIDTH_M", "keep_blade_inside"]
 
 #: Width of the paper's spatula (Sec. IV-A), metres.
 DEFAULT_SPATULA_WIDTH_M = 0.07
@@ -279,3 +280,25 @@ class Sweep:
             "width_m": self.width_m,
             **({"blade_height_m": self.blade_height_m} if self.blade_height_m else {}),
         }
+
+
+def keep_blade_inside(start_m, end_m, width_m: float, walls_m, keep_off_m: float = 0.0, thickness_m: float = 0.0,
+                      yaw_rad: float | None = None):
+    """``(start, end)`` moved inside the walls ``walls_m = (x0, x1, y0, y1)`` (metres) so that the blade's
+    footprint there keeps ``keep_off_m`` from every wall: each point is clamped coordinate-wise into
+    ``[x0 + h_x, x1 - h_x] x [y0 + h_y, y1 - h_y]`` with the footprint's half extents
+    ``h = (|cos psi| t/2 + |sin psi| w/2, |sin psi| t/2 + |cos psi| w/2) + keep_off_m`` at the sweep's yaw
+    ``psi`` (``yaw_rad``, by default that of ``end - start``; ``t``: blade thickness along the sweep, ``w``:
+    its width across). Where the walls are closer together than the footprint, the point goes to the
+    middle. A sweep along a wall is thus moved away from it, and one near a corner may change direction.
+    The simulator executes every sweep this way
+    (:func:`sandsim.sim.scene.sweep_tool_path`); the sweep model predicts it (:mod:`planners.sweep_model`)."""
+    s, e = np.array(start_m, float), np.array(end_m, float)
+    yaw = math.atan2(e[1] - s[1], e[0] - s[0]) if yaw_rad is None else yaw_rad
+    c, sn = abs(math.cos(yaw)), abs(math.sin(yaw))
+    half = np.array([c * thickness_m / 2 + sn * width_m / 2, sn * thickness_m / 2 + c * width_m / 2]) + keep_off_m
+    lo = np.array([walls_m[0], walls_m[2]]) + half
+    hi = np.array([walls_m[1], walls_m[3]]) - half
+    mid = (lo + hi) / 2
+    lo, hi = np.minimum(lo, mid), np.maximum(hi, mid)  # a workspace narrower than the blade
+    return np.clip(s, lo, hi), np.clip(e, lo, hi)

@@ -7,20 +7,26 @@ avalanches. :class:`SweepModel` predicts, for a sweep from ``X_start`` along ``n
 ``L``, each patch cell ``i`` (height ``h_i``, along-sweep coordinate ``s_i``, lateral ``l_i``; cells
 have equal areas, so heights stand for volumes):
 
+* the blade runs where the robot puts it: with ``keep_off_m`` set, the sweep is first moved so that the
+  blade's footprint keeps ``keep_off_m`` inside the grid's edges (its walls;
+  :func:`~planners.heightmap.keep_blade_inside`, as the simulator executes sweeps), so a sweep planned
+  along a wall runs beside it and the grains against the wall stay; ``None``: as planned;
 * ``min(h_i, residue_m)`` stays in cell ``i`` (the loose grains a blade leaves on the table); in a
-  cell on the grid's edge (against a wall) ``max(min(h_i, residue_m), wall_keep * h_i)`` stays: a
-  blade kept off the walls cannot reach the grains against them;
+  cell on the grid's edge (against a wall) ``max(min(h_i, residue_m), wall_keep * h_i)`` stays;
 * of the collected rest ``c_i = h_i - min(h_i, residue_m)``, the fraction
-  ``exp(-spill_per_m * (L - s_i))`` reaches the end: it lands at ``X_i + (L - s_i) n_fw + ahead_m n_fw`` (the push model's prediction, moved
-  ``ahead_m`` in front of the blade's face);
+  ``exp(-spill_per_m * d_i)`` (``d_i = L - s_i``, the way left) reaches the end: it lands at
+  ``X_i + d_i n_fw + ahead_m n_fw`` (the push model's prediction, moved ``ahead_m`` in front of the
+  blade's face);
 * the rest leaks sideways, half to each side, outside the blade (lateral offset
-  ``+-(w/2 + res/2 + spill_out_m)``) halfway between ``s_i`` and ``L``; where that lies beyond a
-  wall it lands in the wall's cell;
+  ``+-(w/2 + res/2 + spill_out_m)``), where the exponential law puts it: at the distances
+  ``x_q = -ln(1 - q (1 - e^{-k d_i})) / k`` past ``s_i`` (``k = spill_per_m``), ``q = 1/6, 1/2, 5/6``
+  (:data:`SPILL_POINTS` pieces of equal mass); where that lies beyond a wall it lands in the wall's cell;
 * then every slope steeper than ``repose_deg`` between 4-neighbour cells relaxes (explicit
   avalanche iterations, ``flux = max(0, h_i - h_j - tan(repose) dx) / 5``, mass conserving; walls
   are closed) until no step exceeds the angle by more than 0.1 mm.
 
-With ``residue_m = spill_per_m = ahead_m = wall_keep = 0`` and ``repose_deg = 90`` it is the push model.
+With ``residue_m = spill_per_m = ahead_m = wall_keep = 0``, ``repose_deg = 90`` and ``keep_off_m = None`` it is
+the push model.
 
 It adapts online: :meth:`SweepModel.observe` adds, for each parameter set of a fixed grid, the misfit
 ``sum |h~_pred - h~_after|`` (L1 between the normalised predicted and observed maps, dimensionless,
@@ -38,7 +44,7 @@ from itertools import product
 
 import numpy as np
 
-from planners.heightmap import HeightMap, Sweep
+from planners.heightmap import HeightMap, Sweep, keep_blade_inside
 
 __all__ = ["SweepModelParams", "SweepModel", "relax", "DEFAULT_GRID", "DEFAULT_PRIOR"]
 
@@ -51,8 +57,9 @@ class SweepModelParams:
     spill_per_m: float = 0.0    # side-spill rate of the carried load, 1/m
     repose_deg: float = 90.0    # deposits steeper than this avalanche (90: never), degrees
     ahead_m: float = 0.0        # the deposit lands this far in front of the blade's end, metres
-    spill_out_m: float = 0.02   # spill lands this much further out than just beside the blade, metres
+    spill_out_m: float = 0.01   # spill lands this much further out than just beside the blade, metres
     wall_keep: float = 0.0      # fraction of a wall cell's material the blade cannot reach (it keeps off walls)
+    keep_off_m: float | None = None  # the blade's footprint is kept this far inside the walls (None: as planned), m
 
     def __post_init__(self):
         if not (np.isfinite(self.residue_m) and self.residue_m >= 0):
@@ -67,6 +74,8 @@ class SweepModelParams:
             raise ValueError(f"sweep model wall_keep must be a fraction in [0, 1], got {self.wall_keep!r}")
         if not (np.isfinite(self.spill_out_m) and self.spill_out_m >= 0):
             raise ValueError(f"sweep model spill_out_m must be non-negative metres, got {self.spill_out_m!r}")
+        if self.keep_off_m is not None and not (np.isfinite(self.keep_off_m) and self.keep_off_m >= 0):
+            raise ValueError(f"sweep model keep_off_m must be null or non-negative metres, got {self.keep_off_m!r}")
 
 
 #: the fitted parameter grid: the product of these values, one tuple per SweepModelParams field
@@ -75,11 +84,14 @@ DEFAULT_GRID = {
     "spill_per_m": (0.0, 1.0, 2.5, 5.0, 10.0),
     "repose_deg": (20.0, 27.0, 33.0, 40.0, 50.0, 90.0),
     "ahead_m": (0.0, 0.02),
-    "spill_out_m": (0.02,),     # fitted 0.02 (of 0 and 0.02) on every sand episode; fixed to halve the fit's cost
-    "wall_keep": (0.0, 1.0),
+    "spill_out_m": (0.01,),     # fitted 0.01 (of 0, 0.01 and 0.02) on three of four sand episodes; fixed for cost
+    "wall_keep": (0.0,),        # not needed once the blade is kept off the walls (keep_off_m)
+    "keep_off_m": (None, 0.0125),   # as planned (the push model), or the footprint 1.25 cm inside the walls
 }
+#: the side spill of each cell's load lands at this many points along the rest of its way
+SPILL_POINTS = 3
 #: before any observation: loose grains, some spill, a sand-like slope
-DEFAULT_PRIOR = SweepModelParams(residue_m=0.0002, spill_per_m=1.0, repose_deg=33.0, ahead_m=0.0)
+DEFAULT_PRIOR = SweepModelParams(residue_m=0.0002, spill_per_m=1.0, repose_deg=33.0, ahead_m=0.0, keep_off_m=0.0125)
 
 
 def relax(heights_m: np.ndarray, cell_m: float, repose_deg: float, tol_m: float = 1e-4,
@@ -132,7 +144,7 @@ class SweepModel:
             raise ValueError(f"sweep model grid: unknown parameters {sorted(unknown)}; valid: {sorted(DEFAULT_GRID)}")
         for k, v in DEFAULT_GRID.items():
             grid.setdefault(k, (getattr(self.prior, k),))
-        self.grid = {k: tuple(float(x) for x in grid[k]) for k in DEFAULT_GRID}
+        self.grid = {k: tuple(None if x is None else float(x) for x in grid[k]) for k in DEFAULT_GRID}
         self.candidates = [SweepModelParams(*vals) for vals in product(*self.grid.values())]
         self._losses: deque[np.ndarray] = deque(maxlen=self.memory)
         self.params = self.prior
@@ -144,17 +156,22 @@ class SweepModel:
     def predict(self, heightmap: HeightMap, sweep: Sweep, params: SweepModelParams | None = None) -> HeightMap:
         """The predicted map after ``sweep`` (volume conserved exactly)."""
         p = self.params if params is None else params
-        geom = self._geometry(heightmap, sweep)
+        geom = self._geometry(heightmap, sweep, p.keep_off_m)
         if geom is None:
             return heightmap
         return self._settle(geom, self._deposit(geom, p), p)
 
     @staticmethod
-    def _geometry(heightmap: HeightMap, sweep: Sweep) -> dict | None:
-        """What a prediction needs that does not depend on the parameters (``None``: nothing moves)."""
+    def _geometry(heightmap: HeightMap, sweep: Sweep, keep_off_m: float | None = None) -> dict | None:
+        """What a prediction needs that depends on no parameter but ``keep_off_m`` (``None``: nothing
+        moves): the sweep as executed (:func:`~planners.heightmap.keep_blade_inside` with the grid's
+        edges as walls, unless ``keep_off_m`` is ``None``) and the cells it moves."""
+        grid = heightmap.grid
+        if keep_off_m is not None and sweep.length_m > 0:
+            a, b = keep_blade_inside(sweep.start_m, sweep.end_m, sweep.width_m, grid.extent_m, keep_off_m)
+            sweep = Sweep(a, b, sweep.width_m)
         if sweep.length_m <= 0:
             return None
-        grid = heightmap.grid
         xy = grid.centres_m()
         h = heightmap.heights_m.ravel()
         s, _ = sweep.patch_coordinates(xy)
@@ -182,10 +199,15 @@ class SweepModel:
         ends = geom["xy"] + (dist + p.ahead_m)[:, None] * n
         dest, mass = [ends], [arrive]
         if p.spill_per_m > 0:
-            mid = sweep.start_m + (0.5 * (geom["s"] + sweep.length_m))[:, None] * n
+            # where the load spills: the exponential law truncated to the distance left, split into
+            # SPILL_POINTS pieces of equal mass at their median quantiles x_q = -ln(1 - q (1 - e^{-k d})) / k
             side = sweep.width_m / 2 + res / 2 + p.spill_out_m
-            dest += [mid + side * t, mid - side * t]
-            mass += [0.5 * spilled, 0.5 * spilled]
+            lost = 1.0 - np.exp(-p.spill_per_m * dist)
+            for q in (np.arange(SPILL_POINTS) + 0.5) / SPILL_POINTS:
+                at = geom["s"] - np.log1p(-q * lost) / p.spill_per_m
+                mid = sweep.start_m + at[:, None] * n
+                dest += [mid + side * t, mid - side * t]
+                mass += [0.5 * spilled / SPILL_POINTS, 0.5 * spilled / SPILL_POINTS]
         i, j = grid.cell_index(np.concatenate(dest))          # clipped onto the grid: walls keep it
         np.add.at(h, i * grid.shape[1] + j, np.concatenate(mass))
         return h
@@ -201,12 +223,15 @@ class SweepModel:
         deposit before the avalanche is computed once for the parameter sets that differ only in
         ``repose_deg``)."""
         obs = after.normalised()
-        geom = self._geometry(before, sweep)
-        if geom is None:
-            return np.full(len(self.candidates), np.abs(before.normalised() - obs).sum())
+        unmoved = np.abs(before.normalised() - obs).sum()
+        geoms = {k: self._geometry(before, sweep, k) for k in {c.keep_off_m for c in self.candidates}}
         deposits: dict[tuple, np.ndarray] = {}
         out = np.empty(len(self.candidates))
         for k, c in enumerate(self.candidates):
+            geom = geoms[c.keep_off_m]
+            if geom is None:
+                out[k] = unmoved
+                continue
             key = replace(c, repose_deg=90.0)     # every parameter but the one the avalanche uses
             if key not in deposits:
                 deposits[key] = self._deposit(geom, c)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from planners import Grid, HeightMap, LookaheadPlanner, OursPlanner, Sweep, emd_mm, push
+from planners.heightmap import keep_blade_inside
 from planners.sweep_model import DEFAULT_GRID, SweepModel, SweepModelParams, relax
 
 GRID = Grid.for_workspace()
@@ -156,6 +157,7 @@ def test_lookahead_is_deterministic_and_horizon_two_plans():
     ({"margin_mm": -1}, "planner.margin_mm"), ({"margin_mm": "big"}, "planner.margin_mm"),
     ({"trap_weight": -1}, "planner.trap_weight"), ({"wall_band_m": "wide"}, "planner.wall_band_m"),
     ({"prior": {"wall_keep": 2.0}}, "wall_keep"), ({"prior": {"spill_out_m": -0.01}}, "spill_out_m"),
+    ({"prior": {"keep_off_m": -0.01}}, "keep_off_m"),
 ])
 def test_bad_options_name_the_setting(kwargs, setting):
     with pytest.raises(ValueError, match=setting.replace(".", r"\.")):
@@ -184,14 +186,14 @@ def test_the_episode_shows_every_executed_sweep_to_the_planner(tmp_path):
 
 
 def test_fit_recovers_the_wall_and_spill_distance_parameters():
-    """Sweeps that run beside and away from the walls: ``wall_keep`` and ``spill_out_m`` are found exactly."""
-    true = SweepModelParams(0.0005, 5.0, 33.0, 0.02, spill_out_m=0.04, wall_keep=1.0)
+    """Sweeps that run beside and into the walls: ``keep_off_m`` and ``spill_out_m`` are found exactly."""
+    true = SweepModelParams(0.0005, 5.0, 33.0, 0.02, spill_out_m=0.02, keep_off_m=0.0125)
     rng = np.random.default_rng(5)
-    model = SweepModel(grid={**DEFAULT_GRID, "spill_out_m": (0.0, 0.02, 0.04)})
+    model = SweepModel(grid={**DEFAULT_GRID, "spill_out_m": (0.0, 0.01, 0.02), "keep_off_m": (None, 0.0, 0.0125)})
     x, y = np.meshgrid(*GRID.axes_m(), indexing="ij")
     for _ in range(6):
         h = np.where(rng.uniform(size=GRID.shape) < 0.5, 0.004, 0.002) * (1 + 0 * x)
-        side = rng.uniform(0.05, 0.1)        # the blade runs this far from the wall x = 0.5
+        side = rng.uniform(0.0, 0.1)         # planned this far from the wall x = 0.5 (executed >= 4.75 cm)
         a = np.array([0.5 - side, rng.uniform(0.0, 0.1)])
         b = np.array([0.5 - side, rng.uniform(0.3, 0.45)])
         before, sweep = HeightMap(h, GRID), Sweep(a, b)
@@ -199,6 +201,45 @@ def test_fit_recovers_the_wall_and_spill_distance_parameters():
         wall = Sweep(np.array([rng.uniform(0.1, 0.4), 0.0]), np.array([rng.uniform(0.1, 0.4), 0.3]))
         model.observe(before, wall, model.predict(before, wall, true))
     assert model.params == true
+
+
+def test_the_model_predicts_the_sweep_as_a_blade_kept_off_the_walls_executes_it():
+    """With ``keep_off_m`` a sweep planned along a wall is predicted where the simulator runs it
+    (:func:`planners.heightmap.keep_blade_inside`, the same function :func:`sandsim.sim.scene.sweep_tool_path`
+    uses): its footprint ``keep_off_m`` inside the wall."""
+    from sandsim.sim.scene import SpatulaParams, sweep_tool_path
+
+    h = np.full(GRID.shape, 0.003)
+    hm = HeightMap(h, GRID)
+    planned = Sweep(np.array([0.49, 0.05]), np.array([0.49, 0.35]))          # along the wall x = 0.5
+    a, b = keep_blade_inside(planned.start_m, planned.end_m, planned.width_m, GRID.extent_m, 0.0125)
+    np.testing.assert_allclose(a, [0.5 - 0.035 - 0.0125, 0.05])
+    np.testing.assert_allclose(b, [0.5 - 0.035 - 0.0125, 0.35])
+    model = SweepModel()
+    kept = model.predict(hm, planned, SweepModelParams(keep_off_m=0.0125)).heights_m
+    np.testing.assert_array_equal(kept, model.predict(hm, Sweep(a, b), SweepModelParams()).heights_m)
+    assert kept[24, 10] == pytest.approx(0.003)        # the wall cells are left alone
+    assert model.predict(hm, planned, SweepModelParams()).heights_m[24, 10] == 0.0
+    # the simulator's tool path clamps the same way (plus half the blade's thickness along the sweep)
+    _, pos, _ = sweep_tool_path(planned, SpatulaParams(thickness_m=0.0), 0.0, GRID.extent_m, keep_off_m=0.0125)
+    np.testing.assert_allclose(pos[1, :2], a) and np.testing.assert_allclose(pos[2, :2], b)
+
+
+def test_side_spill_lands_along_the_way_by_the_exponential_law():
+    """One cell's load, swept 0.4 m at ``spill_per_m = 10``: the spilled mass beside the blade is centred
+    near the truncated exponential's mean distance ``1/k - L e^{-kL} / (1 - e^{-kL})`` (9.3 cm) from
+    where it was picked up, not halfway along the rest of the sweep (20 cm)."""
+    h = np.zeros(GRID.shape)
+    h[5, 12] = 0.01                                    # at x = 0.11, y = 0.25
+    hm = HeightMap(h, GRID)
+    sweep = Sweep(np.array([0.1, 0.25]), np.array([0.5, 0.25]))
+    pred = SweepModel().predict(hm, sweep, SweepModelParams(spill_per_m=10.0, spill_out_m=0.0)).heights_m
+    x = GRID.axes_m()[0]
+    beside = pred[:, [10, 14]].sum(axis=1)             # 4.5 cm either side: just outside the blade
+    assert beside.sum() == pytest.approx(0.01 * (1 - np.exp(-10 * 0.39)), rel=1e-9)
+    k, dist = 10.0, 0.39
+    mean = 1 / k - dist * np.exp(-k * dist) / (1 - np.exp(-k * dist))
+    assert abs((beside @ x) / beside.sum() - (0.11 + mean)) < 0.02
 
 
 def test_a_blade_kept_off_the_walls_leaves_the_wall_cells_alone():

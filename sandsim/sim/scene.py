@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, Grid, HeightMap, Sweep
+from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, Grid, HeightMap, Sweep, keep_blade_inside
 from sandsim.sim.camera import DepthCamera
 from sandsim.sim.materials import Material, load_material
 from sandsim.sim.solver import GranularSolver, SimulationError, SolverParams
@@ -83,14 +83,7 @@ def sweep_tool_path(sweep: Sweep, spatula: SpatulaParams, top_z_m: float, walls_
     s = np.array(sweep.start_m, float) - spatula.approach_m * d
     e = np.array(sweep.end_m, float) + spatula.approach_m * d
     if walls_m is not None:
-        c, sn = abs(math.cos(yaw)), abs(math.sin(yaw))
-        half = np.array([c * spatula.thickness_m / 2 + sn * sweep.width_m / 2,
-                         sn * spatula.thickness_m / 2 + c * sweep.width_m / 2]) + keep_off_m
-        lo = np.array([walls_m[0], walls_m[2]]) + half
-        hi = np.array([walls_m[1], walls_m[3]]) - half
-        mid = (lo + hi) / 2
-        lo, hi = np.minimum(lo, mid), np.maximum(hi, mid)  # a workspace narrower than the blade
-        s, e = np.clip(s, lo, hi), np.clip(e, lo, hi)
+        s, e = keep_blade_inside(s, e, sweep.width_m, walls_m, keep_off_m, spatula.thickness_m, yaw)
     z_lo = spatula.clearance_m + sweep.blade_height_m   # a grading sweep holds the blade above the table
     z_hi = max(top_z_m + spatula.lift_height_m, z_lo + 0.01)
     t_down = (z_hi - z_lo) / spatula.vertical_speed_mps

@@ -18,7 +18,7 @@ Candidates, per call:
 ``trap`` prices what a sweep is predicted to pile against the walls, where a blade cannot follow:
 ``trap_weight * sum_{i in B} (h~_pred,i - h~_i)^+ * D_i`` (mm), over the cells ``B`` within
 ``wall_band_m`` of the grid's edge, with ``D_i`` the distance to the nearest cell the target fills.
-Material there is never collected again (the fitted ``wall_keep`` is 1 on the simulator), so its
+Material there is never collected again (the simulator keeps the blade off the walls), so its
 transport distance stays in every later EMD, while the next map's EMD counts it once like any other
 material. On OURS's gather-from-uniform episodes such material made 44 % of the final EMD.
 

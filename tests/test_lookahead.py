@@ -299,3 +299,19 @@ def test_the_fit_shares_deposits_without_changing_a_misfit():
         direct = np.array([np.abs(model.predict(before, sweep, c).normalised() - after.normalised()).sum()
                            for c in model.candidates])
         np.testing.assert_array_equal(model.misfits(before, sweep, after), direct)
+
+
+def test_the_ranking_benchmark_executes_the_proxy_best_the_predicted_best_and_the_chosen_candidate():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_ranking.py"
+    spec = importlib.util.spec_from_file_location("_bench_ranking", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    value = np.array([5.0, 3.0, 9.0, 1.0, 7.0, 2.0])
+    picks = mod._pick(value, chosen=4, n=4)
+    assert picks[:3] == [0, 3, 4] and len(picks) == 4 and len(set(picks)) == 4
+    assert sorted(mod._pick(value, chosen=0, n=10)) == list(range(6))     # all of them, each once
+    with pytest.raises(SystemExit):
+        mod.main(["--n", "2"])

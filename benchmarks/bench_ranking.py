@@ -40,28 +40,18 @@ from planners import Sweep, emd_mm  # noqa: E402
 
 def _pick(value: np.ndarray, chosen: int, n: int) -> list[int]:
     """Candidate indices: 0 (the proxy-best), the argmin of ``value``, ``chosen``, then ranks spread
-    evenly over ``value``'s order until there are ``n`` (or all)."""
+    evenly over ``value``'s order until there are ``n >= 3`` (or all)."""
     order = np.argsort(value, kind="stable")
-    picks = [0, int(order[0]), int(chosen)]
-    for r in np.linspace(0, len(order) - 1, max(n, 2)).round().astype(int):
-        picks.append(int(order[r]))
-    out = []
-    for k in picks:
-        if k not in out:
-            out.append(k)
-    return out[:max(n, 3)]
+    spread = order[np.linspace(0, len(order) - 1, n).round().astype(int)]
+    return list(dict.fromkeys([0, int(order[0]), int(chosen), *map(int, spread)]))[:n]
 
 
 def run(task: str, seed: int, at: set[int], n: int, material: str) -> list[dict]:
-    from hydra import compose, initialize_config_dir
-
+    from sandsim.envs import compose_config
     from sandsim.episode import build, run_episode
 
-    overrides = [f"+la_task={task}", f"seed={seed}", "planner=lookahead", "backend=sim", f"material={material}",
-                 "progress=false", "rerun.enabled=false"]
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=overrides)
-    ep = build(cfg)
+    ep = build(compose_config([f"+la_task={task}", f"seed={seed}", "planner=lookahead", "backend=sim",
+                               f"material={material}", "progress=false", "rerun.enabled=false"]))
     planner, world = ep.planner, ep.world
     plan, stops, calls = planner._plan, [], [0]
 

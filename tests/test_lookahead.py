@@ -222,7 +222,8 @@ def test_the_model_predicts_the_sweep_as_a_blade_kept_off_the_walls_executes_it(
     assert model.predict(hm, planned, SweepModelParams()).heights_m[24, 10] == 0.0
     # the simulator's tool path clamps the same way (plus half the blade's thickness along the sweep)
     _, pos, _ = sweep_tool_path(planned, SpatulaParams(thickness_m=0.0), 0.0, GRID.extent_m, keep_off_m=0.0125)
-    np.testing.assert_allclose(pos[1, :2], a) and np.testing.assert_allclose(pos[2, :2], b)
+    np.testing.assert_allclose(pos[1, :2], a)
+    np.testing.assert_allclose(pos[2, :2], b)
 
 
 def test_side_spill_lands_along_the_way_by_the_exponential_law():

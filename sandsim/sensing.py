@@ -115,7 +115,10 @@ class HeightMapFuser:
         p = p[keep]
         i, j = self.grid.cell_index(p[:, :2])
         flat = i * self.grid.shape[1] + j
-        z = np.clip(p[:, 2], 0.0, None)  # below the table top is noise on an empty cell
+        # heights are averaged as measured, below the table top included: clipping each point at the
+        # table first would bias an empty cell by E[max(e, 0)] = sigma / sqrt(2 pi) (0.2 mm for 0.5 mm
+        # depth noise, over the whole swept table). Only the fused estimate is clipped (heightmap()).
+        z = p[:, 2]
         if self.outlier_m is not None and z.size:
             order = np.lexsort((z, flat))
             flat_s, z_s = flat[order], z[order]
@@ -160,4 +163,7 @@ class HeightMapFuser:
         return np.isfinite(self._var)
 
     def heightmap(self) -> HeightMap:
+        """The fused heights clipped at the table top. The clip acts on each cell's estimate (the mean of
+        its ``n`` points), so an empty cell's bias is ``sigma / sqrt(2 pi n)`` rather than a point's
+        ``sigma / sqrt(2 pi)``."""
         return HeightMap(np.clip(self._h, 0.0, None), self.grid)

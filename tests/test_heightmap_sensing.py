@@ -105,6 +105,24 @@ def test_fusion_averages_noise_and_follows_change(grid):
     assert hm.heights_m.max() < 1e-9
 
 
+def test_fusion_of_an_empty_noisy_table_is_unbiased(grid):
+    # 0.5 mm depth noise over an empty table: clipping each point at the table before averaging read
+    # sigma / sqrt(2 pi) = 0.2 mm of phantom material in every cell; clipping the cell's mean leaves
+    # sigma / sqrt(2 pi n) with n = 41 points per cell here (0.031 mm)
+    K, T = _top_down_camera()
+    rng = np.random.default_rng(1)
+    sigma = 0.0005
+    noisy = np.full((160, 160), 0.8) + rng.normal(0, sigma, (160, 160))
+    hm = HeightMapFuser(grid).update(transform_points(depth_to_points(noisy, K), T))
+    n = 160 * 160 / grid.n_cells
+    assert hm.heights_m.mean() < 2 * sigma / np.sqrt(2 * np.pi * n)
+    assert hm.heights_m.mean() < 0.25 * sigma / np.sqrt(2 * np.pi)
+    # a covered cell is not biased either way: a 10 mm layer reads 10 mm within the noise of a mean
+    layer = np.full((160, 160), 0.8 - 0.01) + rng.normal(0, sigma, (160, 160))
+    hm = HeightMapFuser(grid).update(transform_points(depth_to_points(layer, K), T))
+    assert abs(hm.heights_m.mean() - 0.01) < 3 * sigma / np.sqrt(160 * 160)
+
+
 def test_fusion_rejects_flying_pixels_and_crops(grid):
     K, T = _top_down_camera()
     depth = np.full((160, 160), 0.8)

@@ -346,3 +346,45 @@ def test_the_lookahead_record_pairs_the_planners_seed_by_seed(tmp_path):
         (tmp_path / name).mkdir()
         np.savez(tmp_path / name / "heightmaps.npz", final=final, target=target, resolution_m=0.02)
         assert wall_part_mm(tmp_path / name) == pytest.approx(expected, abs=1e-9)
+
+
+def _fake_run(folder: Path, seed: int, final_m: np.ndarray, target_m: np.ndarray, final_emd_mm: float,
+              noise_m: float = 0.0005):
+    """A finished OURS table1 run folder as the episode CLI writes it (the files sensing_bias reads)."""
+    folder.mkdir(parents=True)
+    initial_m = np.roll(final_m, 4, axis=0)            # the same map, 8 cm away
+    np.savez(folder / "heightmaps.npz", target=target_m, initial=initial_m, final=final_m,
+             resolution_m=0.02, origin_m=np.zeros(2))
+    cfg = {"planner": {"name": "ours"}, "init": {"name": "blob1"}, "task": {"name": "gather"},
+           "backend": {"camera": {"noise_m": noise_m}, "material": {"name": "sand"}}}
+    (folder / "summary.json").write_text(json.dumps({"config": cfg, "status": "finished", "seed": seed,
+                                                     "initial_emd_mm": 50.0, "final_emd_mm": final_emd_mm}))
+    (folder / ".hydra").mkdir()
+    (folder / ".hydra" / "overrides.yaml").write_text(
+        f"- +experiment=table1\n- init=blob1\n- seed={seed}\n- hydra.launcher.n_jobs=2\n")
+
+
+def test_sensing_bias_removes_the_clip_bias_and_pairs_reruns(tmp_path):
+    """benchmarks/reproduction/sensing_bias.py: a final map that is the target plus the old fuser's
+    sigma / sqrt(2 pi) on every cell is estimated at the target's EMD (0); a re-run pairs by overrides."""
+    from benchmarks.reproduction.sensing_bias import main
+
+    target = np.zeros((10, 10))
+    target[4:6, 4:6] = 0.03
+    bias = 0.0005 / np.sqrt(2 * np.pi)
+    _fake_run(tmp_path / "study" / "table1" / "0_run", 0, target + bias, target, 10.0)
+    _fake_run(tmp_path / "rerun" / "table1" / "0_run", 0, target, target, 5.0)
+    md, out_csv = tmp_path / "t.md", tmp_path / "t.csv"
+    assert main([str(tmp_path / "study"), "--rerun", str(tmp_path / "rerun"), "--md", str(md),
+                 "--csv", str(out_csv)]) == 0
+    row = [line for line in md.read_text().splitlines() if line.startswith("| table1 blob1")][0].split(" | ")
+    assert row[1:6] == ["1", "10.0", "0.20", "0.0", "0.00"]      # recorded 10 mm; the estimate: none left
+    assert row[7:9] == ["5.0", "0.10"]                            # the re-run's recorded EMDs
+    assert row[6] == "1" and row[-1].startswith("0.41")           # re-run paired; the paper's ratio
+    lines = out_csv.read_text().splitlines()
+    assert len(lines) == 2 and lines[1].endswith("+experiment=table1 init=blob1 seed=0")   # hydra keys dropped
+    assert float(lines[1].split(",")[5]) == 10.0                  # the recorded run with the same overrides
+    with pytest.raises(SystemExit, match="give --rerun"):
+        main([str(tmp_path / "study"), "--csv", str(out_csv)])
+    with pytest.raises(SystemExit, match="not a folder"):
+        main([str(tmp_path / "missing")])

@@ -1,0 +1,162 @@
+"""How much of a study's recorded EMD was the height-map bias fixed at commit 86e1169, and what a re-run measures.
+
+    python benchmarks/reproduction/sensing_bias.py STUDY [--rerun RERUN] [--planner ours] [--md OUT.md]
+                                                   [--csv OUT.csv]
+
+Until 86e1169 the fusion (:class:`sandsim.sensing.HeightMapFuser`) clipped every depth point at the
+table before it averaged a cell's points. On a cell the material has left, the camera's Gaussian depth
+noise ``e ~ N(0, sigma^2)`` then read ``E[max(e, 0)] = sigma / sqrt(2 pi)`` of material (0.2 mm for the
+simulator camera's ``sigma = 0.5 mm``): phantom material spread over the whole swept table, which no
+sweep can move and every EMD pays for. From 86e1169 the points are averaged as measured and only each
+cell's estimate is clipped, so an empty cell reads ``sigma / sqrt(2 pi n)`` (``n`` points a cell,
+about 110 here: 0.02 mm).
+
+For every finished run of the study's presets (``STUDY/{table1,table2,letters,materials}/*/``, their
+``heightmaps.npz`` and ``summary.json``) it prints, per row, the median final EMD and the ratio of
+medians final / initial (the paper's Tables I/II), as recorded and as estimated without the bias:
+the EMD of ``max(h - b, 0)`` to the target for the initial and the final maps, ``b = sigma / sqrt(2 pi)``
+with ``sigma`` the run's own ``backend.camera.noise_m`` (an estimate: a cell partly covered by grains
+had less than ``b`` of bias). With ``--rerun`` it adds the same row's medians from a re-run of those
+episodes at the fixed commit (the same overrides in a fresh folder, ``RERUN/<preset>/``), which
+measures what the estimate guesses. Rows: Table I and II by initial distribution (SEP-2/3/4 pooled, as
+the paper's Table II), letters by letter, the material study by material and task. ``--csv`` writes
+one line per re-run episode beside the recorded episode with the same overrides (``python -m sandsim
+<overrides>`` re-runs it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from planners.heightmap import Grid, HeightMap  # noqa: E402
+from planners.metrics import emd_mm  # noqa: E402
+from sandsim.io import atomic_write_text  # noqa: E402
+from sandsim.report import PAPER_RATIOS  # noqa: E402
+
+PRESETS = ("table1", "table2", "letters", "materials")
+PAPER_TASK = {"table1": "gather", "table2": "separation"}
+
+
+def row_key(preset: str, summary: dict) -> tuple[str, ...]:
+    """The study row an episode belongs to (see the module docstring)."""
+    cfg = summary["config"]
+    if preset in ("table1", "table2"):
+        return preset, cfg["init"]["name"]
+    if preset == "letters":
+        return preset, cfg["task"]["name"]
+    return preset, cfg["backend"]["material"]["name"], cfg["task"]["name"]
+
+
+def episodes(folder: Path, planner: str):
+    """``(preset, summary, run folder)`` of every finished run of ``planner`` under ``folder``."""
+    for preset in PRESETS:
+        for summary_path in sorted((folder / preset).glob("*/summary.json")):
+            summary = json.loads(summary_path.read_text())
+            if summary["config"]["planner"]["name"] == planner and summary.get("status") == "finished":
+                yield preset, summary, summary_path.parent
+
+
+def overrides(run: Path) -> list[str]:
+    """The episode's command-line overrides (``.hydra/overrides.yaml``) without Hydra's own keys."""
+    from omegaconf import OmegaConf
+
+    items = [str(o) for o in OmegaConf.load(run / ".hydra" / "overrides.yaml")]
+    keys = [o.lstrip("+~").split("=", 1)[0] for o in items]
+    return [o for o, k in zip(items, keys) if not (k == "hydra" or k.startswith(("hydra.", "hydra/")))]
+
+
+def debiased_emd_mm(run: Path, summary: dict) -> tuple[float, float]:
+    """``(initial, final)`` EMD (mm) of the run's maps with the clip bias ``sigma / sqrt(2 pi)`` removed."""
+    z = np.load(run / "heightmaps.npz")
+    grid = Grid(z["final"].shape, float(z["resolution_m"]), tuple(z["origin_m"]))
+    target = HeightMap(z["target"], grid)
+    bias_m = float(summary["config"]["backend"]["camera"]["noise_m"]) / np.sqrt(2 * np.pi)
+    return tuple(emd_mm(HeightMap(np.maximum(z[k] - bias_m, 0.0), grid), target) for k in ("initial", "final"))
+
+
+def collect(study: Path, rerun: Path | None, planner: str):
+    """``(recorded rows, re-run rows, per-episode CSV text)``: each row maps a study row to its
+    episodes' ``(initial, final[, initial debiased, final debiased])`` EMDs, mm."""
+    rec: dict[tuple, list] = defaultdict(list)
+    by_overrides: dict[frozenset, tuple] = {}
+    for preset, s, run in episodes(study, planner):
+        values = (s["initial_emd_mm"], s["final_emd_mm"], *debiased_emd_mm(run, s))
+        rec[row_key(preset, s)].append(values)
+        by_overrides[frozenset(overrides(run))] = values
+    new: dict[tuple, list] = defaultdict(list)
+    out = io.StringIO()
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(["row", "seed", "rerun_initial_emd_mm", "rerun_final_emd_mm", "recorded_initial_emd_mm",
+                "recorded_final_emd_mm", "estimate_final_emd_mm", "overrides"])
+    if rerun is not None:
+        for preset, s, run in episodes(rerun, planner):
+            key = row_key(preset, s)
+            new[key].append((s["initial_emd_mm"], s["final_emd_mm"]))
+            ov = overrides(run)
+            old = by_overrides.get(frozenset(ov))
+            w.writerow([" ".join(key), s["seed"], f"{s['initial_emd_mm']:.9f}", f"{s['final_emd_mm']:.9f}",
+                        *(("", "", "") if old is None else (f"{old[0]:.9f}", f"{old[1]:.9f}", f"{old[3]:.9f}")),
+                        " ".join(ov)])
+    return rec, new, out.getvalue()
+
+
+def table(rec: dict, new: dict, study: Path, rerun: Path | None, planner: str) -> list[str]:
+    if not rec:
+        raise SystemExit(f"sensing_bias: no finished {planner} runs under {study}/{{{','.join(PRESETS)}}}")
+    head = ["row", "runs", "recorded final (mm)", "ratio", "bias removed, estimate (mm)", "ratio"]
+    if rerun is not None:
+        head += ["re-run runs", "re-run final (mm)", "ratio"]
+    head.append("paper's ratio")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for key in sorted(rec):
+        m = np.median(np.array(rec[key]), axis=0)
+        cells = [" ".join(key), str(len(rec[key])), f"{m[1]:.1f}", f"{m[1] / m[0]:.2f}", f"{m[3]:.1f}",
+                 f"{m[3] / m[2]:.2f}"]
+        if rerun is not None:
+            if new.get(key):
+                r = np.median(np.array(new[key]), axis=0)
+                cells += [str(len(new[key])), f"{r[1]:.1f}", f"{r[1] / r[0]:.2f}"]
+            else:
+                cells += ["0", "", ""]
+        paper = PAPER_RATIOS.get((PAPER_TASK.get(key[0], ""), key[-1]), {}).get("ours") if planner == "ours" else None
+        cells.append("" if paper is None else f"{paper:.2f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("study", type=Path, help="a study folder (run_study.sh's OUT, or the unpacked archive)")
+    ap.add_argument("--rerun", type=Path, default=None, help="the same episodes re-run at the fixed commit")
+    ap.add_argument("--planner", default="ours")
+    ap.add_argument("--md", type=Path, default=None, help="also write the table to this file")
+    ap.add_argument("--csv", type=Path, default=None, help="write the re-run's episodes to this CSV (needs --rerun)")
+    args = ap.parse_args(argv)
+    for folder in (args.study, args.rerun):
+        if folder is not None and not folder.is_dir():
+            raise SystemExit(f"sensing_bias: {folder} is not a folder")
+    if args.csv is not None and args.rerun is None:
+        raise SystemExit("sensing_bias: --csv lists the re-run's episodes; give --rerun too")
+    rec, new, per_episode = collect(args.study, args.rerun, args.planner)
+    text = "\n".join(table(rec, new, args.study, args.rerun, args.planner)) + "\n"
+    print(text, end="")
+    if args.md is not None:
+        atomic_write_text(args.md, text)
+    if args.csv is not None:
+        atomic_write_text(args.csv, per_episode)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -47,9 +47,12 @@ from planners.heightmap import HeightMap, Sweep
 from planners.metrics import emd_mm
 from planners.ot import transport_plan
 from planners.ours import OursPlanner, score_sweeps
-from planners.sweep_model import SweepModel, SweepModelParams
+from planners.sweep_model import DEFAULT_GRID, WEDGE_GRID, SweepModel, SweepModelParams
 
 __all__ = ["LookaheadPlanner"]
+
+#: ``planner.heap``: the sweep model's fitted grid (where a sweep's arriving load lands)
+HEAPS = {"ahead": DEFAULT_GRID, "wedge": WEDGE_GRID}
 
 
 class LookaheadPlanner(Planner):
@@ -70,6 +73,10 @@ class LookaheadPlanner(Planner):
         solver: OURS's candidate generation (:class:`~planners.ours.OursPlanner`).
         wall_band_m: cells whose centre lies this close to the grid's edge count as against a wall (m).
         trap_weight: weight of the wall-band term ``trap`` (0: off; the value is the plain predicted EMD).
+        heap: where the model puts a sweep's arriving load: ``"ahead"``, at the end line or ``ahead_m``
+            (0 or 0.02 m, fitted) beyond it (:data:`~planners.sweep_model.DEFAULT_GRID`); ``"wedge"``, at
+            the end line or as the wedge a blade pushes (fitted;
+            :data:`~planners.sweep_model.WEDGE_GRID`). 600 parameter sets either way.
     """
 
     name = "lookahead"
@@ -79,7 +86,7 @@ class LookaheadPlanner(Planner):
                  alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = 0.03, ot_mode: str = "excess",
                  back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32), solver: str = "auto", wall_band_m: float = 0.02,
-                 trap_weight: float = 10.0, **kw):
+                 trap_weight: float = 10.0, heap: str = "ahead", **kw):
         super().__init__(**kw)
         for key, value in (("wall_band_m", wall_band_m), ("trap_weight", trap_weight)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
@@ -108,7 +115,10 @@ class LookaheadPlanner(Planner):
                                 delta_refine_m=delta_refine_m, delta_min_m=delta_min_m, solver=solver,
                                 ot_mode=ot_mode, back_offsets_m=back_offsets_m, width_m=self.width_m,
                                 workspace_m=self.workspace_m)
-        self.model = SweepModel(prior=prior_params, adaptive=adaptive, memory=memory)
+        if not isinstance(heap, str) or heap not in HEAPS:
+            raise ValueError(f"planner.heap must be one of {', '.join(HEAPS)}, got {heap!r}")
+        self.heap = heap
+        self.model = SweepModel(prior=prior_params, adaptive=adaptive, memory=memory, grid=HEAPS[heap])
         self.errors_mm: deque[float] = deque(maxlen=int(memory))   # the model's errors on executed sweeps
 
     # -- the planner interface ----------------------------------------------------------------------

@@ -21,6 +21,13 @@ have equal areas, so heights stand for volumes):
   ``+-(w/2 + res/2 + spill_out_m)``), where the exponential law puts it: at the distances
   ``x_q = -ln(1 - q (1 - e^{-k d_i})) / k`` past ``s_i`` (``k = spill_per_m``), ``q = 1/6, 1/2, 5/6``
   (:data:`SPILL_POINTS` pieces of equal mass); where that lies beyond a wall it lands in the wall's cell;
+* with ``wedge``, the arriving load lands instead as the wedge a blade pushes: its back held by the
+  blade's face, its top falling at ``repose_deg`` to a toe ``l`` ahead, so that its cross-section
+  ``l^2 tan(repose) / 2`` holds the arriving volume ``V`` over the blade's width ``w``:
+  ``l = sqrt(2 V / (w tan(repose)))``. Each cell's arrival is split into :data:`WEDGE_POINTS` equal
+  pieces at the quantiles ``x_q = l (1 - sqrt(1 - q))`` of that triangle's mass, ``q = 1/6, 1/2, 5/6``.
+  A toe beyond a wall piles in the wall's cell. Without it, the load lands at the end line and the
+  avalanche spreads it back as far as forward, where the blade would hold it;
 * then every slope steeper than ``repose_deg`` between 4-neighbour cells relaxes (explicit
   avalanche iterations, ``flux = max(0, h_i - h_j - tan(repose) dx) / 5``, mass conserving; walls
   are closed) until no step exceeds the angle by more than 0.1 mm.
@@ -46,7 +53,7 @@ import numpy as np
 
 from planners.heightmap import HeightMap, Sweep, keep_blade_inside
 
-__all__ = ["SweepModelParams", "SweepModel", "relax", "DEFAULT_GRID", "DEFAULT_PRIOR"]
+__all__ = ["SweepModelParams", "SweepModel", "relax", "DEFAULT_GRID", "WEDGE_GRID", "DEFAULT_PRIOR"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +67,7 @@ class SweepModelParams:
     spill_out_m: float = 0.01   # spill lands this much further out than just beside the blade, metres
     wall_keep: float = 0.0      # fraction of a wall cell's material the blade cannot reach (it keeps off walls)
     keep_off_m: float | None = None  # the blade's footprint is kept this far inside the walls (None: as planned), m
+    wedge: bool = False         # the load arrives as a wedge ahead of the blade's face (see the module docstring)
 
     def __post_init__(self):
         if not (np.isfinite(self.residue_m) and self.residue_m >= 0):
@@ -76,6 +84,8 @@ class SweepModelParams:
             raise ValueError(f"sweep model spill_out_m must be non-negative metres, got {self.spill_out_m!r}")
         if self.keep_off_m is not None and not (np.isfinite(self.keep_off_m) and self.keep_off_m >= 0):
             raise ValueError(f"sweep model keep_off_m must be null or non-negative metres, got {self.keep_off_m!r}")
+        if not isinstance(self.wedge, (bool, np.bool_)):
+            raise ValueError(f"sweep model wedge must be true or false, got {self.wedge!r}")
 
 
 #: the fitted parameter grid: the product of these values, one tuple per SweepModelParams field
@@ -87,9 +97,15 @@ DEFAULT_GRID = {
     "spill_out_m": (0.01,),     # fitted 0.01 (of 0, 0.01 and 0.02) on three of four sand episodes; fixed for cost
     "wall_keep": (0.0,),        # not needed once the blade is kept off the walls (keep_off_m)
     "keep_off_m": (None, 0.0125),   # as planned (the push model), or the footprint 1.25 cm inside the walls
+    "wedge": (False,),          # WEDGE_GRID fits it
 }
+#: the grid with the arriving load as a wedge or at the end line, in place of ``ahead_m`` 0 / 0.02 m
+#: (600 sets as well; LookaheadPlanner(heap="wedge"))
+WEDGE_GRID = {**DEFAULT_GRID, "ahead_m": (0.0,), "wedge": (False, True)}
 #: the side spill of each cell's load lands at this many points along the rest of its way
 SPILL_POINTS = 3
+#: a wedge-shaped arrival is placed at this many points ahead of the blade's face
+WEDGE_POINTS = 3
 #: before any observation: loose grains, some spill, a sand-like slope
 DEFAULT_PRIOR = SweepModelParams(residue_m=0.0002, spill_per_m=1.0, repose_deg=33.0, ahead_m=0.0, keep_off_m=0.0125)
 
@@ -144,7 +160,8 @@ class SweepModel:
             raise ValueError(f"sweep model grid: unknown parameters {sorted(unknown)}; valid: {sorted(DEFAULT_GRID)}")
         for k, v in DEFAULT_GRID.items():
             grid.setdefault(k, (getattr(self.prior, k),))
-        self.grid = {k: tuple(None if x is None else float(x) for x in grid[k]) for k in DEFAULT_GRID}
+        self.grid = {k: tuple(x if x is None or isinstance(x, (bool, np.bool_)) else float(x) for x in grid[k])
+                     for k in DEFAULT_GRID}
         self.candidates = [SweepModelParams(*vals) for vals in product(*self.grid.values())]
         self._losses: deque[np.ndarray] = deque(maxlen=self.memory)
         self.params = self.prior
@@ -198,6 +215,13 @@ class SweepModel:
         spilled = carried - arrive
         ends = geom["xy"] + (dist + p.ahead_m)[:, None] * n
         dest, mass = [ends], [arrive]
+        if p.wedge and p.repose_deg < 90.0:
+            # a wedge against the blade's face: cross-section A = V / w = l^2 tan(repose) / 2, its mass
+            # density falling linearly to the toe at l; WEDGE_POINTS pieces at x_q = l (1 - sqrt(1 - q))
+            length = np.sqrt(2.0 * arrive.sum() * res * res / sweep.width_m / np.tan(np.radians(p.repose_deg)))
+            qs = (np.arange(WEDGE_POINTS) + 0.5) / WEDGE_POINTS
+            dest = [ends + length * (1.0 - np.sqrt(1.0 - q)) * n for q in qs]
+            mass = [arrive / WEDGE_POINTS] * WEDGE_POINTS
         if p.spill_per_m > 0:
             # where the load spills: the exponential law truncated to the distance left, split into
             # SPILL_POINTS pieces of equal mass at their median quantiles x_q = -ln(1 - q (1 - e^{-k d})) / k
@@ -232,7 +256,8 @@ class SweepModel:
             if geom is None:
                 out[k] = unmoved
                 continue
-            key = replace(c, repose_deg=90.0)     # every parameter but the one the avalanche uses
+            # every parameter but the one the avalanche uses (a wedge's length uses it too)
+            key = c if c.wedge else replace(c, repose_deg=90.0)
             if key not in deposits:
                 deposits[key] = self._deposit(geom, c)
             out[k] = np.abs(self._settle(geom, deposits[key], c).normalised() - obs).sum()

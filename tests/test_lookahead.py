@@ -5,7 +5,7 @@ import pytest
 
 from planners import Grid, HeightMap, LookaheadPlanner, OursPlanner, Sweep, emd_mm, push
 from planners.heightmap import keep_blade_inside
-from planners.sweep_model import DEFAULT_GRID, SweepModel, SweepModelParams, relax
+from planners.sweep_model import DEFAULT_GRID, WEDGE_GRID, SweepModel, SweepModelParams, relax
 
 GRID = Grid.for_workspace()
 
@@ -157,7 +157,8 @@ def test_lookahead_is_deterministic_and_horizon_two_plans():
     ({"margin_mm": -1}, "planner.margin_mm"), ({"margin_mm": "big"}, "planner.margin_mm"),
     ({"trap_weight": -1}, "planner.trap_weight"), ({"wall_band_m": "wide"}, "planner.wall_band_m"),
     ({"prior": {"wall_keep": 2.0}}, "wall_keep"), ({"prior": {"spill_out_m": -0.01}}, "spill_out_m"),
-    ({"prior": {"keep_off_m": -0.01}}, "keep_off_m"),
+    ({"prior": {"keep_off_m": -0.01}}, "keep_off_m"), ({"heap": "cone"}, "planner.heap"),
+    ({"heap": ["wedge"]}, "planner.heap"), ({"prior": {"wedge": "yes"}}, "wedge"),
 ])
 def test_bad_options_name_the_setting(kwargs, setting):
     with pytest.raises(ValueError, match=setting.replace(".", r"\.")):
@@ -316,3 +317,45 @@ def test_the_ranking_benchmark_executes_the_proxy_best_the_predicted_best_and_th
     assert sorted(mod._pick(value, chosen=0, n=10)) == list(range(6))     # all of them, each once
     with pytest.raises(SystemExit):
         mod.main(["--n", "2"])
+
+
+def test_a_wedge_lands_the_load_ahead_of_the_blade_as_its_volume_and_angle_demand():
+    """With ``wedge`` the arriving load is a triangle ahead of the blade's face, length
+    ``l = sqrt(2 V / (w tan(repose)))``: its mass centroid lies ``l / 3`` beyond the end line (three
+    quantile pieces: 0.324 l), where the end-line deposit has it at 0; volume is conserved; at 90 deg
+    there is no wedge."""
+    h = np.zeros(GRID.shape)
+    h[5:20, 10:15] = 0.004                                     # a 4 mm layer, 30 cm x 10 cm
+    before = HeightMap(h, GRID)
+    sweep = Sweep(np.array([0.09, 0.25]), np.array([0.33, 0.25]), 0.07)
+    model = SweepModel()
+    geom = model._geometry(before, sweep)
+    flat = SweepModelParams(repose_deg=33.0)
+    wedge = SweepModelParams(repose_deg=33.0, wedge=True)
+    xy = GRID.centres_m()
+    arrived = geom["m"].sum()                                   # no residue, no spill: all of it arrives
+    length = np.sqrt(2 * arrived * GRID.resolution_m ** 2 / 0.07 / np.tan(np.radians(33.0)))
+    assert 0.04 < length < 0.08                                 # a load that matters at 2 cm cells
+
+    def centroid_ahead(p):
+        d = model._deposit(geom, p)
+        moved = d - np.where(geom["moving"], 0.0, geom["h"])    # what landed (the untouched cells taken out)
+        assert np.isclose(d.sum(), h.sum())
+        return float(((xy[:, 0] - 0.33) * moved).sum() / moved.sum())
+
+    shift = centroid_ahead(wedge) - centroid_ahead(flat)
+    assert abs(shift - 0.324 * length) < GRID.resolution_m / 2
+    steep = SweepModelParams(repose_deg=90.0, wedge=True)
+    np.testing.assert_array_equal(model._deposit(geom, steep), model._deposit(geom, SweepModelParams()))
+
+
+def test_the_wedge_grid_is_opt_in_and_its_fit_shares_deposits_without_changing_a_misfit():
+    assert LookaheadPlanner().model.grid["wedge"] == (False,)
+    planner = LookaheadPlanner(heap="wedge")
+    assert planner.model.grid["wedge"] == (False, True) and len(planner.model.candidates) == 600
+    model = SweepModel(grid=WEDGE_GRID)
+    for before, sweep, after in _transitions(SweepModelParams(0.0005, 2.5, 33.0, wedge=True), 2, seed=3):
+        direct = np.array([np.abs(model.predict(before, sweep, c).normalised() - after.normalised()).sum()
+                           for c in model.candidates])
+        np.testing.assert_array_equal(model.misfits(before, sweep, after), direct)
+        assert model.candidates[int(np.argmin(direct))].wedge

@@ -12,6 +12,7 @@ adaptive: true            # fit the sweep model to the observed sweeps (false: t
 memory: 20                # observed sweeps the fit uses
 wall_band_m: 0.02         # cells this close to the grid's edge are against a wall (a blade cannot follow grains there)
 trap_weight: 10.0         # weight of the predicted new material in that band x its distance to the target (0: off)
+heap: ahead               # where the model lands a sweep's load: ahead (end line or 2 cm beyond, fitted) or wedge (end line or a pushed wedge, fitted)
 prior: null               # sweep-model parameters before any observation (null: planners.sweep_model.DEFAULT_PRIOR)
 # OURS's candidate generation (as planner=ours)
 alpha_plus: 1.0

@@ -214,7 +214,6 @@ class SweepModel:
         arrive = carried * np.exp(-p.spill_per_m * dist)
         spilled = carried - arrive
         ends = geom["xy"] + (dist + p.ahead_m)[:, None] * n
-        dest, mass = [ends], [arrive]
         if p.wedge and p.repose_deg < 90.0:
             # a wedge against the blade's face: cross-section A = V / w = l^2 tan(repose) / 2, its mass
             # density falling linearly to the toe at l; WEDGE_POINTS pieces at x_q = l (1 - sqrt(1 - q))
@@ -222,6 +221,8 @@ class SweepModel:
             qs = (np.arange(WEDGE_POINTS) + 0.5) / WEDGE_POINTS
             dest = [ends + length * (1.0 - np.sqrt(1.0 - q)) * n for q in qs]
             mass = [arrive / WEDGE_POINTS] * WEDGE_POINTS
+        else:
+            dest, mass = [ends], [arrive]
         if p.spill_per_m > 0:
             # where the load spills: the exponential law truncated to the distance left, split into
             # SPILL_POINTS pieces of equal mass at their median quantiles x_q = -ln(1 - q (1 - e^{-k d})) / k

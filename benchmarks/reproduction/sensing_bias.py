@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -42,7 +41,7 @@ sys.path.insert(0, str(ROOT))
 from planners.heightmap import Grid, HeightMap  # noqa: E402
 from planners.metrics import emd_mm  # noqa: E402
 from sandsim.io import atomic_write_text  # noqa: E402
-from sandsim.report import PAPER_RATIOS  # noqa: E402
+from sandsim.report import PAPER_RATIOS, ReportError, collect_runs  # noqa: E402
 
 PRESETS = ("table1", "table2", "letters", "materials")
 PAPER_TASK = {"table1": "gather", "table2": "separation"}
@@ -59,21 +58,15 @@ def row_key(preset: str, summary: dict) -> tuple[str, ...]:
 
 
 def episodes(folder: Path, planner: str):
-    """``(preset, summary, run folder)`` of every finished run of ``planner`` under ``folder``."""
+    """``(preset, run record)`` of every finished run of ``planner`` under ``folder``'s presets
+    (:func:`sandsim.report.collect_runs`)."""
     for preset in PRESETS:
-        for summary_path in sorted((folder / preset).glob("*/summary.json")):
-            summary = json.loads(summary_path.read_text())
-            if summary["config"]["planner"]["name"] == planner and summary.get("status") == "finished":
-                yield preset, summary, summary_path.parent
-
-
-def overrides(run: Path) -> list[str]:
-    """The episode's command-line overrides (``.hydra/overrides.yaml``) without Hydra's own keys."""
-    from omegaconf import OmegaConf
-
-    items = [str(o) for o in OmegaConf.load(run / ".hydra" / "overrides.yaml")]
-    keys = [o.lstrip("+~").split("=", 1)[0] for o in items]
-    return [o for o, k in zip(items, keys) if not (k == "hydra" or k.startswith(("hydra.", "hydra/")))]
+        if not (folder / preset).is_dir():
+            continue
+        for run in collect_runs(folder / preset):
+            if (run.state == "finished" and run.key("status") == "finished"
+                    and run.config["planner"]["name"] == planner):
+                yield preset, run
 
 
 def debiased_emd_mm(run: Path, summary: dict) -> tuple[float, float]:
@@ -90,20 +83,21 @@ def collect(study: Path, rerun: Path | None, planner: str):
     episodes' ``(initial, final[, initial debiased, final debiased])`` EMDs, mm."""
     rec: dict[tuple, list] = defaultdict(list)
     by_overrides: dict[frozenset, tuple] = {}
-    for preset, s, run in episodes(study, planner):
-        values = (s["initial_emd_mm"], s["final_emd_mm"], *debiased_emd_mm(run, s))
+    for preset, run in episodes(study, planner):
+        s = run.summary
+        values = (s["initial_emd_mm"], s["final_emd_mm"], *debiased_emd_mm(run.path, s))
         rec[row_key(preset, s)].append(values)
-        by_overrides[frozenset(overrides(run))] = values
+        by_overrides[frozenset(run.overrides)] = values
     new: dict[tuple, list] = defaultdict(list)
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
     w.writerow(["row", "seed", "rerun_initial_emd_mm", "rerun_final_emd_mm", "recorded_initial_emd_mm",
                 "recorded_final_emd_mm", "estimate_final_emd_mm", "overrides"])
     if rerun is not None:
-        for preset, s, run in episodes(rerun, planner):
+        for preset, run in episodes(rerun, planner):
+            s, ov = run.summary, run.overrides
             key = row_key(preset, s)
             new[key].append((s["initial_emd_mm"], s["final_emd_mm"]))
-            ov = overrides(run)
             old = by_overrides.get(frozenset(ov))
             w.writerow([" ".join(key), s["seed"], f"{s['initial_emd_mm']:.9f}", f"{s['final_emd_mm']:.9f}",
                         *(("", "", "") if old is None else (f"{old[0]:.9f}", f"{old[1]:.9f}", f"{old[3]:.9f}")),
@@ -148,7 +142,10 @@ def main(argv=None) -> int:
             raise SystemExit(f"sensing_bias: {folder} is not a folder")
     if args.csv is not None and args.rerun is None:
         raise SystemExit("sensing_bias: --csv lists the re-run's episodes; give --rerun too")
-    rec, new, per_episode = collect(args.study, args.rerun, args.planner)
+    try:
+        rec, new, per_episode = collect(args.study, args.rerun, args.planner)
+    except ReportError as exc:
+        raise SystemExit(f"sensing_bias: {exc}") from None
     text = "\n".join(table(rec, new, args.study, args.rerun, args.planner)) + "\n"
     print(text, end="")
     if args.md is not None:

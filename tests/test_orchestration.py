@@ -109,7 +109,9 @@ def test_presets_expand_to_the_papers_grids():
     assert {o for job in t1 for o in job if o.startswith("planner=")} == {
         f"planner={p}" for p in ("ours", "max_ot", "diff_map", "ours_paper")}
     t2 = _grid("table2")
-    assert len(t2) == 3 * 5 * 3 * 3                 # SEP-2/3/4 x inits x 3 targets x planners
+    assert len(t2) == 3 * 5 * 3 * 4                 # SEP-2/3/4 x inits x 3 targets x planners
+    assert {o for job in t2 for o in job if o.startswith("planner=")} == {
+        f"planner={p}" for p in ("ours", "max_ot", "diff_map", "ours_paper")}
     letters = _grid("letters")
     assert len(letters) == 6 * 4
     assert {o for job in letters for o in job if o.startswith("task.letter=")} == {
@@ -117,7 +119,7 @@ def test_presets_expand_to_the_papers_grids():
     assert len(_grid("smoke")) == 4
     # the paper's budgets: 30 sweeps from blob1/blob2/gaussian, 50 from blob4/uniform and for letters
     budgets = {}
-    for job in t1[::4] + t2[::9] + letters[:1]:
+    for job in t1[::4] + t2[::12] + letters[:1]:
         ep = build(_compose([*job, *BASE]))
         budgets[(ep.meta["task"][:6], ep.meta["init"])] = ep.sweeps
     assert budgets[("gather", "blob1")] == budgets[("gather", "gaussian")] == 30

@@ -349,19 +349,19 @@ def test_the_lookahead_record_pairs_the_planners_seed_by_seed(tmp_path):
 
 
 def _fake_run(folder: Path, seed: int, final_m: np.ndarray, target_m: np.ndarray, final_emd_mm: float,
-              noise_m: float = 0.0005):
-    """A finished OURS table1 run folder as the episode CLI writes it (the files sensing_bias reads)."""
+              noise_m: float = 0.0005, planner: str = "ours"):
+    """A finished table1 run folder as the episode CLI writes it (the files sensing_bias reads)."""
     folder.mkdir(parents=True)
     initial_m = np.roll(final_m, 4, axis=0)            # the same map, 8 cm away
     np.savez(folder / "heightmaps.npz", target=target_m, initial=initial_m, final=final_m,
              resolution_m=0.02, origin_m=np.zeros(2))
-    cfg = {"planner": {"name": "ours"}, "init": {"name": "blob1"}, "task": {"name": "gather"},
+    cfg = {"planner": {"name": planner}, "init": {"name": "blob1"}, "task": {"name": "gather"},
            "backend": {"camera": {"noise_m": noise_m}, "material": {"name": "sand"}}}
     (folder / "summary.json").write_text(json.dumps({"config": cfg, "status": "finished", "seed": seed,
                                                      "initial_emd_mm": 50.0, "final_emd_mm": final_emd_mm}))
     (folder / ".hydra").mkdir()
     (folder / ".hydra" / "overrides.yaml").write_text(
-        f"- +experiment=table1\n- init=blob1\n- seed={seed}\n- hydra.launcher.n_jobs=2\n")
+        f"- +experiment=table1\n- init=blob1\n- seed={seed}\n- planner={planner}\n- hydra.launcher.n_jobs=2\n")
 
 
 def test_sensing_bias_removes_the_clip_bias_and_pairs_reruns(tmp_path):
@@ -382,8 +382,21 @@ def test_sensing_bias_removes_the_clip_bias_and_pairs_reruns(tmp_path):
     assert row[7:9] == ["5.0", "0.10"]                            # the re-run's recorded EMDs
     assert row[6] == "1" and row[-1].startswith("0.41")           # re-run paired; the paper's ratio
     lines = out_csv.read_text().splitlines()
-    assert len(lines) == 2 and lines[1].endswith("+experiment=table1 init=blob1 seed=0")   # hydra keys dropped
-    assert float(lines[1].split(",")[5]) == 10.0                  # the recorded run with the same overrides
+    assert len(lines) == 2 and lines[1].endswith("+experiment=table1 init=blob1 seed=0 planner=ours")  # hydra keys dropped
+    assert float(lines[1].split(",")[6]) == 10.0                  # the recorded run with the same overrides
+    # several planners: one row each, the paper's ratio of that planner's column (MAX-OT 0.93 on 1-blob)
+    _fake_run(tmp_path / "study" / "table1" / "1_run", 0, target + bias, target, 20.0, planner="max_ot")
+    _fake_run(tmp_path / "rerun" / "table1" / "1_run", 0, target, target, 8.0, planner="max_ot")
+    assert main([str(tmp_path / "study"), "--rerun", str(tmp_path / "rerun"), "--planner", "ours,max_ot",
+                 "--md", str(md), "--csv", str(out_csv)]) == 0
+    rows = [line.split(" | ") for line in md.read_text().splitlines() if "| table1 blob1 |" in line]
+    assert [(r[0], r[3], r[8], r[-1]) for r in rows] == [("| ours", "10.0", "5.0", "0.41 |"),
+                                                          ("| max_ot", "20.0", "8.0", "0.93 |")]
+    lines = out_csv.read_text().splitlines()
+    assert [line.split(",")[0] for line in lines[1:]] == ["ours", "max_ot"]
+    assert float(lines[2].split(",")[6]) == 20.0                  # max_ot paired with max_ot's recorded run
+    with pytest.raises(SystemExit, match="no finished diff_map runs"):
+        main([str(tmp_path / "study"), "--planner", "ours,diff_map"])
     with pytest.raises(SystemExit, match="give --rerun"):
         main([str(tmp_path / "study"), "--csv", str(out_csv)])
     with pytest.raises(SystemExit, match="not a folder"):

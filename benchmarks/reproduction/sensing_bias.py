@@ -1,7 +1,7 @@
 """How much of a study's recorded EMD was the height-map bias fixed at commit 86e1169, and what a re-run measures.
 
-    python benchmarks/reproduction/sensing_bias.py STUDY [--rerun RERUN] [--planner ours] [--md OUT.md]
-                                                   [--csv OUT.csv]
+    python benchmarks/reproduction/sensing_bias.py STUDY [--rerun RERUN] [--planner ours[,max_ot,...]]
+                                                   [--md OUT.md] [--csv OUT.csv]
 
 Until 86e1169 the fusion (:class:`sandsim.sensing.HeightMapFuser`) clipped every depth point at the
 table before it averaged a cell's points. On a cell the material has left, the camera's Gaussian depth
@@ -19,9 +19,10 @@ with ``sigma`` the run's own ``backend.camera.noise_m`` (an estimate: a cell par
 had less than ``b`` of bias). With ``--rerun`` it adds the same row's medians from a re-run of those
 episodes at the fixed commit (the same overrides in a fresh folder, ``RERUN/<preset>/``), which
 measures what the estimate guesses. Rows: Table I and II by initial distribution (SEP-2/3/4 pooled, as
-the paper's Table II), letters by letter, the material study by material and task. ``--csv`` writes
-one line per re-run episode beside the recorded episode with the same overrides (``python -m sandsim
-<overrides>`` re-runs it).
+the paper's Table II), letters by letter, the material study by material and task; with several
+``--planner`` names (comma-separated) each row is one planner's. ``--csv`` writes one line per re-run
+episode beside the recorded episode with the same overrides (``python -m sandsim <overrides>`` re-runs
+it).
 """
 
 from __future__ import annotations
@@ -78,44 +79,46 @@ def debiased_emd_mm(run: Path, summary: dict) -> tuple[float, float]:
     return tuple(emd_mm(HeightMap(np.maximum(z[k] - bias_m, 0.0), grid), target) for k in ("initial", "final"))
 
 
-def collect(study: Path, rerun: Path | None, planner: str):
-    """``(recorded rows, re-run rows, per-episode CSV text)``: each row maps a study row to its
-    episodes' ``(initial, final[, initial debiased, final debiased])`` EMDs, mm."""
+def collect(study: Path, rerun: Path | None, planners: tuple[str, ...]):
+    """``(recorded rows, re-run rows, per-episode CSV text)``: each row, ``(planner, *study row)``, maps
+    to its episodes' ``(initial, final[, initial debiased, final debiased])`` EMDs, mm."""
     rec: dict[tuple, list] = defaultdict(list)
-    by_overrides: dict[frozenset, tuple] = {}
-    for preset, run in episodes(study, planner):
-        s = run.summary
-        values = (s["initial_emd_mm"], s["final_emd_mm"], *debiased_emd_mm(run.path, s))
-        rec[row_key(preset, s)].append(values)
-        by_overrides[frozenset(run.overrides)] = values
     new: dict[tuple, list] = defaultdict(list)
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
-    w.writerow(["row", "seed", "rerun_initial_emd_mm", "rerun_final_emd_mm", "recorded_initial_emd_mm",
+    w.writerow(["planner", "row", "seed", "rerun_initial_emd_mm", "rerun_final_emd_mm", "recorded_initial_emd_mm",
                 "recorded_final_emd_mm", "estimate_final_emd_mm", "overrides"])
-    if rerun is not None:
-        for preset, run in episodes(rerun, planner):
+    for planner in planners:
+        by_overrides: dict[frozenset, tuple] = {}
+        for preset, run in episodes(study, planner):
+            s = run.summary
+            values = (s["initial_emd_mm"], s["final_emd_mm"], *debiased_emd_mm(run.path, s))
+            rec[(planner, *row_key(preset, s))].append(values)
+            by_overrides[frozenset(run.overrides)] = values
+        for preset, run in episodes(rerun, planner) if rerun is not None else ():
             s, ov = run.summary, run.overrides
             key = row_key(preset, s)
-            new[key].append((s["initial_emd_mm"], s["final_emd_mm"]))
+            new[(planner, *key)].append((s["initial_emd_mm"], s["final_emd_mm"]))
             old = by_overrides.get(frozenset(ov))
-            w.writerow([" ".join(key), s["seed"], f"{s['initial_emd_mm']:.9f}", f"{s['final_emd_mm']:.9f}",
+            w.writerow([planner, " ".join(key), s["seed"], f"{s['initial_emd_mm']:.9f}", f"{s['final_emd_mm']:.9f}",
                         *(("", "", "") if old is None else (f"{old[0]:.9f}", f"{old[1]:.9f}", f"{old[3]:.9f}")),
                         " ".join(ov)])
     return rec, new, out.getvalue()
 
 
-def table(rec: dict, new: dict, study: Path, rerun: Path | None, planner: str) -> list[str]:
-    if not rec:
-        raise SystemExit(f"sensing_bias: no finished {planner} runs under {study}/{{{','.join(PRESETS)}}}")
-    head = ["row", "runs", "recorded final (mm)", "ratio", "bias removed, estimate (mm)", "ratio"]
+def table(rec: dict, new: dict, study: Path, rerun: Path | None, planners: tuple[str, ...]) -> list[str]:
+    missing = [p for p in planners if not any(key[0] == p for key in rec)]
+    if missing:
+        raise SystemExit(f"sensing_bias: no finished {', '.join(missing)} runs under {study}/{{{','.join(PRESETS)}}}")
+    several = len(planners) > 1
+    head = ["planner"] * several + ["row", "runs", "recorded final (mm)", "ratio", "bias removed, estimate (mm)", "ratio"]
     if rerun is not None:
         head += ["re-run runs", "re-run final (mm)", "ratio"]
     head.append("paper's ratio")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for key in sorted(rec):
+    for key in sorted(rec, key=lambda k: (planners.index(k[0]), k[1:])):
         m = np.median(np.array(rec[key]), axis=0)
-        cells = [" ".join(key), str(len(rec[key])), f"{m[1]:.1f}", f"{m[1] / m[0]:.2f}", f"{m[3]:.1f}",
+        cells = [key[0]] * several + [" ".join(key[1:]), str(len(rec[key])), f"{m[1]:.1f}", f"{m[1] / m[0]:.2f}", f"{m[3]:.1f}",
                  f"{m[3] / m[2]:.2f}"]
         if rerun is not None:
             if new.get(key):
@@ -123,7 +126,8 @@ def table(rec: dict, new: dict, study: Path, rerun: Path | None, planner: str) -
                 cells += [str(len(new[key])), f"{r[1]:.1f}", f"{r[1] / r[0]:.2f}"]
             else:
                 cells += ["0", "", ""]
-        paper = PAPER_RATIOS.get((PAPER_TASK.get(key[0], ""), key[-1]), {}).get("ours") if planner == "ours" else None
+        column = "ours" if key[0] == "ours_paper" else key[0]     # as sandsim.report: the paper's OURS column
+        paper = PAPER_RATIOS.get((PAPER_TASK.get(key[1], ""), key[-1]), {}).get(column)
         cells.append("" if paper is None else f"{paper:.2f}")
         lines.append("| " + " | ".join(cells) + " |")
     return lines
@@ -133,7 +137,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("study", type=Path, help="a study folder (run_study.sh's OUT, or the unpacked archive)")
     ap.add_argument("--rerun", type=Path, default=None, help="the same episodes re-run at the fixed commit")
-    ap.add_argument("--planner", default="ours")
+    ap.add_argument("--planner", default="ours", help="a planner's name, or several, comma-separated")
     ap.add_argument("--md", type=Path, default=None, help="also write the table to this file")
     ap.add_argument("--csv", type=Path, default=None, help="write the re-run's episodes to this CSV (needs --rerun)")
     args = ap.parse_args(argv)
@@ -142,11 +146,14 @@ def main(argv=None) -> int:
             raise SystemExit(f"sensing_bias: {folder} is not a folder")
     if args.csv is not None and args.rerun is None:
         raise SystemExit("sensing_bias: --csv lists the re-run's episodes; give --rerun too")
+    planners = tuple(p.strip() for p in args.planner.split(",") if p.strip())
+    if not planners:
+        raise SystemExit("sensing_bias: --planner names no planner")
     try:
-        rec, new, per_episode = collect(args.study, args.rerun, args.planner)
+        rec, new, per_episode = collect(args.study, args.rerun, planners)
     except ReportError as exc:
         raise SystemExit(f"sensing_bias: {exc}") from None
-    text = "\n".join(table(rec, new, args.study, args.rerun, args.planner)) + "\n"
+    text = "\n".join(table(rec, new, args.study, args.rerun, planners)) + "\n"
     print(text, end="")
     if args.md is not None:
         atomic_write_text(args.md, text)

@@ -42,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 from planners.heightmap import Grid, HeightMap  # noqa: E402
 from planners.metrics import emd_mm  # noqa: E402
 from sandsim.io import atomic_write_text  # noqa: E402
-from sandsim.report import PAPER_RATIOS, ReportError, collect_runs  # noqa: E402
+from sandsim.report import PAPER_COLUMN, PAPER_RATIOS, ReportError, collect_runs  # noqa: E402
 
 PRESETS = ("table1", "table2", "letters", "materials")
 PAPER_TASK = {"table1": "gather", "table2": "separation"}
@@ -58,15 +58,15 @@ def row_key(preset: str, summary: dict) -> tuple[str, ...]:
     return preset, cfg["backend"]["material"]["name"], cfg["task"]["name"]
 
 
-def episodes(folder: Path, planner: str):
-    """``(preset, run record)`` of every finished run of ``planner`` under ``folder``'s presets
-    (:func:`sandsim.report.collect_runs`)."""
+def episodes(folder: Path, planners: tuple[str, ...]):
+    """``(preset, run record)`` of every finished run of one of ``planners`` under ``folder``'s presets
+    (:func:`sandsim.report.collect_runs`), each folder read once."""
     for preset in PRESETS:
         if not (folder / preset).is_dir():
             continue
         for run in collect_runs(folder / preset):
             if (run.state == "finished" and run.key("status") == "finished"
-                    and run.config["planner"]["name"] == planner):
+                    and run.config["planner"]["name"] in planners):
                 yield preset, run
 
 
@@ -88,21 +88,21 @@ def collect(study: Path, rerun: Path | None, planners: tuple[str, ...]):
     w = csv.writer(out, lineterminator="\n")
     w.writerow(["planner", "row", "seed", "rerun_initial_emd_mm", "rerun_final_emd_mm", "recorded_initial_emd_mm",
                 "recorded_final_emd_mm", "estimate_final_emd_mm", "overrides"])
-    for planner in planners:
-        by_overrides: dict[frozenset, tuple] = {}
-        for preset, run in episodes(study, planner):
-            s = run.summary
-            values = (s["initial_emd_mm"], s["final_emd_mm"], *debiased_emd_mm(run.path, s))
-            rec[(planner, *row_key(preset, s))].append(values)
-            by_overrides[frozenset(run.overrides)] = values
-        for preset, run in episodes(rerun, planner) if rerun is not None else ():
-            s, ov = run.summary, run.overrides
-            key = row_key(preset, s)
-            new[(planner, *key)].append((s["initial_emd_mm"], s["final_emd_mm"]))
-            old = by_overrides.get(frozenset(ov))
-            w.writerow([planner, " ".join(key), s["seed"], f"{s['initial_emd_mm']:.9f}", f"{s['final_emd_mm']:.9f}",
-                        *(("", "", "") if old is None else (f"{old[0]:.9f}", f"{old[1]:.9f}", f"{old[3]:.9f}")),
-                        " ".join(ov)])
+    by_overrides: dict[frozenset, tuple] = {}       # the overrides name the planner
+    for preset, run in episodes(study, planners):
+        s = run.summary
+        values = (s["initial_emd_mm"], s["final_emd_mm"], *debiased_emd_mm(run.path, s))
+        rec[(run.config["planner"]["name"], *row_key(preset, s))].append(values)
+        by_overrides[frozenset(run.overrides)] = values
+    reruns = list(episodes(rerun, planners)) if rerun is not None else []
+    for preset, run in sorted(reruns, key=lambda pr: planners.index(pr[1].config["planner"]["name"])):
+        s, ov, planner = run.summary, run.overrides, run.config["planner"]["name"]
+        key = row_key(preset, s)
+        new[(planner, *key)].append((s["initial_emd_mm"], s["final_emd_mm"]))
+        old = by_overrides.get(frozenset(ov))
+        w.writerow([planner, " ".join(key), s["seed"], f"{s['initial_emd_mm']:.9f}", f"{s['final_emd_mm']:.9f}",
+                    *(("", "", "") if old is None else (f"{old[0]:.9f}", f"{old[1]:.9f}", f"{old[3]:.9f}")),
+                    " ".join(ov)])
     return rec, new, out.getvalue()
 
 
@@ -126,8 +126,7 @@ def table(rec: dict, new: dict, study: Path, rerun: Path | None, planners: tuple
                 cells += [str(len(new[key])), f"{r[1]:.1f}", f"{r[1] / r[0]:.2f}"]
             else:
                 cells += ["0", "", ""]
-        column = "ours" if key[0] == "ours_paper" else key[0]     # as sandsim.report: the paper's OURS column
-        paper = PAPER_RATIOS.get((PAPER_TASK.get(key[1], ""), key[-1]), {}).get(column)
+        paper = PAPER_RATIOS.get((PAPER_TASK.get(key[1], ""), key[-1]), {}).get(PAPER_COLUMN.get(key[0], key[0]))
         cells.append("" if paper is None else f"{paper:.2f}")
         lines.append("| " + " | ".join(cells) + " |")
     return lines

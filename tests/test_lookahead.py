@@ -359,3 +359,22 @@ def test_the_wedge_grid_is_opt_in_and_its_fit_shares_deposits_without_changing_a
                            for c in model.candidates])
         np.testing.assert_array_equal(model.misfits(before, sweep, after), direct)
         assert model.candidates[int(np.argmin(direct))].wedge
+
+
+def test_the_oracle_benchmark_executes_ours_choice_lookaheads_choice_then_the_best_of_each_ranking():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_oracle.py"
+    spec = importlib.util.spec_from_file_location("_bench_oracle", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    value = np.array([5.0, 3.0, 9.0, 1.0, 7.0, 2.0])          # predicted order: 3, 5, 1, 0, 4, 2
+    proxy_order = np.array([0, 2, 4, 1, 3, 5])                 # by proxy score, best first
+    # 0 and the chosen one first, then alternately the next by value and by proxy, skipping repeats
+    assert mod.pick(value, proxy_order, chosen=4, k=5) == [0, 4, 3, 5, 2]
+    assert sorted(mod.pick(value, proxy_order, chosen=0, k=10)) == list(range(6))   # all, each once
+    assert mod.pick(value, proxy_order, chosen=1, k=2) == [0, 1]
+    for bad in (["--k", "1", "--out", "x"], ["--value", "proxy", "--out", "x"]):
+        with pytest.raises(SystemExit):
+            mod.main(bad)

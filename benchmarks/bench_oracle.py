@@ -1,0 +1,141 @@
+"""Headroom of a greedy next-best-sweep planner: choose each sweep by its *true* outcome.
+
+    python benchmarks/bench_oracle.py [--task gather_uniform] [--seeds 0 1 2 3] [--k 10]
+        [--value emd|emd+trap] [--material sand] [--override sweeps=5 ...] --out DIR
+
+An upper bound for any planner of LOOKAHEAD's kind (one sweep ahead, over LOOKAHEAD's candidates): it
+runs the episode ``python -m sandsim +la_task=<task> seed=<s> planner=lookahead backend=sim`` would,
+but before every sweep it executes ``--k`` of that step's candidates in the simulator from the same
+particle state (positions and velocities saved and restored, as ``benchmarks/bench_ranking.py``
+does), measures each outcome, and executes the best. It is the planner LOOKAHEAD would be with a
+perfect forward model, and it is **not material-agnostic**: it reads the simulator. Nothing ships it;
+it measures how far choosing well one sweep ahead can take the EMD on these tasks.
+
+The candidates executed per step are OURS's proxy-best (candidate 0), the one LOOKAHEAD chose, then
+alternately the next-best by LOOKAHEAD's predicted value and by the proxy score ``g(T, a)``, until
+there are ``k``. ``--value emd`` picks the lowest ``W1(h~_after, h~_T)`` (mm);
+``--value emd+trap`` adds LOOKAHEAD's wall-band term ``trap(h~_after)`` computed on the executed
+outcome.
+
+Each episode writes the episode CLI's outputs to ``DIR/<task>_s<seed>/`` (``metrics.csv``,
+``summary.json``, ...) and ``oracle.jsonl`` (one line per sweep: the executed candidates' outcomes,
+which was chosen, and the EMD of OURS's choice from the same state). Finished episodes (a
+``summary.json``) are skipped when the command is re-run. A restored state has every particle awake,
+so an episode is not bit-identical to one run without restores. At the end a Markdown table prints
+per task the median final EMD over the seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from planners import Sweep, emd_mm  # noqa: E402
+
+VALUES = ("emd", "emd+trap")
+
+
+def pick(value: np.ndarray, proxy_order: np.ndarray, chosen: int, k: int) -> list[int]:
+    """Candidate indices to execute: 0 (the proxy-best), ``chosen``, then alternately the next by
+    ``value`` (ascending) and by ``proxy_order``, distinct, until there are ``k`` (or all)."""
+    by_value = np.argsort(value, kind="stable")
+    out = list(dict.fromkeys([0, int(chosen)]))
+    for a, b in zip(by_value, proxy_order):
+        for c in (int(a), int(b)):
+            if len(out) >= k:
+                return out
+            if c not in out:
+                out.append(c)
+    return out[:k]
+
+
+def run(task: str, seed: int, k: int, value_kind: str, material: str, out_dir: Path,
+        overrides: tuple[str, ...] = ()) -> dict:
+    from sandsim.envs import compose_config
+    from sandsim.episode import build, run_episode
+
+    cfg = compose_config([f"+la_task={task}", f"seed={seed}", "planner=lookahead", "backend=sim",
+                          f"material={material}", "progress=false", "rerun.enabled=false", *overrides])
+    ep = build(cfg)
+    planner, world = ep.planner, ep.world
+    plan = planner._plan
+    out_dir.mkdir(parents=True, exist_ok=True)
+    log = (out_dir / "oracle.jsonl").open("w")
+
+    def oracle_plan(current, target, rng):
+        sweep = plan(current, target, rng)
+        info = planner.last_info
+        value, proxy = np.asarray(info["value_mm"]), np.asarray(info["scores"])
+        trap = planner._trap_cost(current, target) if value_kind == "emd+trap" else (lambda h: 0.0)
+        picks = pick(value, np.argsort(-proxy, kind="stable"), int(info["best"]), k)
+        scene = world.scene
+        pos, vel = scene.solver.positions(), scene.solver.velocities()
+        emd, score = [], []
+        for c in picks:
+            scene.place_particles(pos, vel)
+            world.execute(Sweep(info["candidate_starts_m"][c], info["candidate_ends_m"][c], planner.width_m))
+            after = world.observe()
+            emd.append(emd_mm(after, target))
+            score.append(emd[-1] + trap(after))
+        scene.place_particles(pos, vel)
+        best = picks[int(np.argmin(score))]
+        log.write(json.dumps({"picks": picks, "emd_mm": emd, "value_mm": score, "chosen": best,
+                              "ours_emd_mm": emd[0], "lookahead_emd_mm": emd[picks.index(int(info["best"]))],
+                              "emd_now_mm": emd_mm(current, target)}) + "\n")
+        log.flush()
+        return Sweep(info["candidate_starts_m"][best], info["candidate_ends_m"][best], planner.width_m,
+                     meta={"oracle_emd_mm": float(min(emd)), "executed": len(picks)})
+
+    planner._plan = oracle_plan
+    try:
+        summary = run_episode(ep, out_dir)
+    finally:
+        log.close()
+    return summary
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--task", nargs="+", default=["gather_uniform"], help="conf/la_task bundles")
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3])
+    ap.add_argument("--k", type=int, default=10, help="candidates executed per sweep (at least 2)")
+    ap.add_argument("--value", default="emd", help=f"what the choice minimises: {', '.join(VALUES)}")
+    ap.add_argument("--material", default="sand")
+    ap.add_argument("--override", nargs="*", default=[], help="more episode overrides (e.g. sweeps=5)")
+    ap.add_argument("--out", required=True, help="folder for the episodes' outputs")
+    args = ap.parse_args(argv)
+    if args.k < 2:
+        ap.error(f"--k must be at least 2 candidates, got {args.k}")
+    if args.value not in VALUES:
+        ap.error(f"--value must be one of {', '.join(VALUES)}, got {args.value!r}")
+    root = Path(args.out)
+    finals: dict[str, list[float]] = {}
+    for task in args.task:
+        for s in args.seeds:
+            d = root / f"{task}_s{s}"
+            if (d / "summary.json").exists():
+                summary = json.loads((d / "summary.json").read_text())
+            else:
+                t0 = time.perf_counter()
+                summary = run(task, s, args.k, args.value, args.material, d, tuple(args.override))
+                print(f"{task} seed {s}: final EMD {summary['final_emd_mm']:.2f} mm "
+                      f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+            finals.setdefault(task, []).append(float(summary["final_emd_mm"]))
+    print(f"| task | material | k | value | seeds | final EMD per seed (mm) | median |")
+    print("|---|---|---|---|---|---|---|")
+    for task, e in finals.items():
+        print(f"| {task} | {args.material} | {args.k} | {args.value} | {len(e)} | "
+              f"{' / '.join(f'{x:.2f}' for x in e)} | {np.median(e):.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

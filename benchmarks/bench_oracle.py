@@ -87,7 +87,7 @@ def run(task: str, seed: int, k: int, value_kind: str, material: str, out_dir: P
             score.append(emd[-1] + trap(after))
         scene.place_particles(pos, vel)
         best = picks[int(np.argmin(score))]
-        log.write(json.dumps({"picks": picks, "emd_mm": emd, "value_mm": score, "chosen": best,
+        log.write(json.dumps({"value": value_kind, "picks": picks, "emd_mm": emd, "value_mm": score, "chosen": best,
                               "ours_emd_mm": emd[0], "lookahead_emd_mm": emd[picks.index(int(info["best"]))],
                               "emd_now_mm": emd_mm(current, target)}) + "\n")
         log.flush()

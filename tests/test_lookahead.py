@@ -378,3 +378,34 @@ def test_the_oracle_benchmark_executes_ours_choice_lookaheads_choice_then_the_be
     for bad in (["--k", "1", "--out", "x"], ["--value", "proxy", "--out", "x"]):
         with pytest.raises(SystemExit):
             mod.main(bad)
+
+
+def test_the_oracle_record_pairs_each_episode_with_ours_and_lookahead_on_the_same_seed(tmp_path, capsys):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "oracle" / "make_record.py"
+    spec = importlib.util.spec_from_file_location("_oracle_record", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    study = tmp_path / "study.csv"
+    study.write_text("task,init,planner,material,seed,final_emd_mm\n"
+                     "sep2,blob1,ours,sand,0,20.0\nsep2,blob1,ours,sand,1,10.0\nsep2,blob1,ours,sand,2,30.0\n"
+                     "sep2,blob1,lookahead,sand,0,18.0\nsep2,blob1,ours,gravel,0,99.0\n")
+    ep = tmp_path / "out" / "sep2_blob1_s0"
+    ep.mkdir(parents=True)
+    (ep / "summary.json").write_text(json.dumps({"initial_emd_mm": 100.0, "final_emd_mm": 15.0}))
+    (ep / "metrics.csv").write_text("step,emd_mm\n0,100\n1,25\n2,15\n")
+    steps = [{"picks": [0, 3], "emd_mm": [30.0, 25.0], "value_mm": [30.0, 25.0], "chosen": 3, "ours_emd_mm": 30.0},
+             {"value": "emd", "picks": [0, 5], "emd_mm": [15.0, 16.0], "value_mm": [15.0, 16.0], "chosen": 0,
+              "ours_emd_mm": 15.0}]
+    (ep / "oracle.jsonl").write_text("".join(json.dumps(s) + "\n" for s in steps))
+    assert mod.main([str(tmp_path / "out"), "--study", str(study), "--record", str(tmp_path / "rec")]) == 0
+    row = (tmp_path / "rec" / "runs.csv").read_text().splitlines()[1].split(",")
+    assert row[:5] == ["sep2", "blob1", "0", "emd", "2"] and float(row[7]) == 20.0 and float(row[8]) == 18.0
+    table = capsys.readouterr().out.splitlines()[-1]
+    # 15 against OURS's 20 on seed 0: -25 %; OURS's median over all its seeds (20) first reached at sweep 2
+    assert "| 15.00 | 20.00 | 18.00 | -25.0 % | 1 of 1 | sweep 2 of 2 (20.00 mm) | 2.50 / 2.50 | 1 of 2 |" in table
+    assert mod.step_value([{"emd_mm": [1.0], "value_mm": [1.5]}]) == "emd+trap"
+    assert mod.main([str(tmp_path / "empty"), "--study", str(study)]) == 1

@@ -1,7 +1,7 @@
 """Headroom of a greedy next-best-sweep planner: choose each sweep by its *true* outcome.
 
     python benchmarks/bench_oracle.py [--task gather_uniform] [--seeds 0 1 2 3] [--k 10]
-        [--value emd|emd+trap] [--material sand] [--override sweeps=5 ...] --out DIR
+        [--value emd|emd+trap] [--rollout 0] [--material sand] [--override sweeps=5 ...] --out DIR
 
 An upper bound for any planner of LOOKAHEAD's kind (one sweep ahead, over LOOKAHEAD's candidates): it
 runs the episode ``python -m sandsim +la_task=<task> seed=<s> planner=lookahead backend=sim`` would,
@@ -15,7 +15,10 @@ The candidates executed per step are OURS's proxy-best (candidate 0), the one LO
 alternately the next-best by LOOKAHEAD's predicted value and by the proxy score ``g(T, a)``, until
 there are ``k``. ``--value emd`` picks the lowest ``W1(h~_after, h~_T)`` (mm);
 ``--value emd+trap`` adds LOOKAHEAD's wall-band term ``trap(h~_after)`` computed on the executed
-outcome.
+outcome. With ``--rollout N`` each candidate is valued after ``N`` more executed sweeps, each the
+proxy-best of OURS's candidates (LOOKAHEAD's candidate 0) planned on the map observed before it: a
+rollout of the base policy, the cheapest multi-sweep lookahead (``k (N + 1)`` simulated sweeps a
+step).
 
 Each episode writes the episode CLI's outputs to ``DIR/<task>_s<seed>/`` (``metrics.csv``,
 ``summary.json``, ...) and ``oracle.jsonl`` (one line per sweep: the executed candidates' outcomes,
@@ -39,6 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from planners import Sweep, emd_mm  # noqa: E402
+from planners.base import PlannerError  # noqa: E402
 
 VALUES = ("emd", "emd+trap")
 
@@ -58,7 +62,7 @@ def pick(value: np.ndarray, proxy_order: np.ndarray, chosen: int, k: int) -> lis
 
 
 def run(task: str, seed: int, k: int, value_kind: str, material: str, out_dir: Path,
-        overrides: tuple[str, ...] = ()) -> dict:
+        overrides: tuple[str, ...] = (), rollout: int = 0) -> dict:
     from sandsim.envs import compose_config
     from sandsim.episode import build, run_episode
 
@@ -66,7 +70,7 @@ def run(task: str, seed: int, k: int, value_kind: str, material: str, out_dir: P
                           f"material={material}", "progress=false", "rerun.enabled=false", *overrides])
     ep = build(cfg)
     planner, world = ep.planner, ep.world
-    plan = planner._plan
+    plan, calls = planner._plan, [0]
     out_dir.mkdir(parents=True, exist_ok=True)
     log = (out_dir / "oracle.jsonl").open("w")
 
@@ -84,10 +88,19 @@ def run(task: str, seed: int, k: int, value_kind: str, material: str, out_dir: P
             world.execute(Sweep(info["candidate_starts_m"][c], info["candidate_ends_m"][c], planner.width_m))
             after = world.observe()
             emd.append(emd_mm(after, target))
-            score.append(emd[-1] + trap(after))
+            roll_rng = np.random.default_rng([seed, calls[0], c])   # the episode's own stream untouched
+            for _ in range(rollout):        # then OURS's proxy-best sweeps from what was observed
+                try:
+                    s2, e2, _, _ = planner._candidates(after, target, roll_rng)
+                except PlannerError:
+                    break
+                world.execute(Sweep(s2[0], e2[0], planner.width_m))
+                after = world.observe()
+            score.append(emd_mm(after, target) + trap(after) if rollout else emd[-1] + trap(after))
         scene.place_particles(pos, vel)
+        calls[0] += 1
         best = picks[int(np.argmin(score))]
-        log.write(json.dumps({"value": value_kind, "picks": picks, "emd_mm": emd, "value_mm": score, "chosen": best,
+        log.write(json.dumps({"value": value_kind, "rollout": rollout, "picks": picks, "emd_mm": emd, "value_mm": score, "chosen": best,
                               "ours_emd_mm": emd[0], "lookahead_emd_mm": emd[picks.index(int(info["best"]))],
                               "emd_now_mm": emd_mm(current, target)}) + "\n")
         log.flush()
@@ -108,12 +121,16 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3])
     ap.add_argument("--k", type=int, default=10, help="candidates executed per sweep (at least 2)")
     ap.add_argument("--value", default="emd", help=f"what the choice minimises: {', '.join(VALUES)}")
+    ap.add_argument("--rollout", type=int, default=0,
+                    help="sweeps of OURS's proxy-best choice run after each candidate before it is valued")
     ap.add_argument("--material", default="sand")
     ap.add_argument("--override", nargs="*", default=[], help="more episode overrides (e.g. sweeps=5)")
     ap.add_argument("--out", required=True, help="folder for the episodes' outputs")
     args = ap.parse_args(argv)
     if args.k < 2:
         ap.error(f"--k must be at least 2 candidates, got {args.k}")
+    if args.rollout < 0:
+        ap.error(f"--rollout must be a number of sweeps >= 0, got {args.rollout}")
     if args.value not in VALUES:
         ap.error(f"--value must be one of {', '.join(VALUES)}, got {args.value!r}")
     root = Path(args.out)
@@ -125,7 +142,7 @@ def main(argv=None) -> int:
                 summary = json.loads((d / "summary.json").read_text())
             else:
                 t0 = time.perf_counter()
-                summary = run(task, s, args.k, args.value, args.material, d, tuple(args.override))
+                summary = run(task, s, args.k, args.value, args.material, d, tuple(args.override), args.rollout)
                 print(f"{task} seed {s}: final EMD {summary['final_emd_mm']:.2f} mm "
                       f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
             finals.setdefault(task, []).append(float(summary["final_emd_mm"]))

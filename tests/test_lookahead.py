@@ -375,7 +375,7 @@ def test_the_oracle_benchmark_executes_ours_choice_lookaheads_choice_then_the_be
     assert mod.pick(value, proxy_order, chosen=4, k=5) == [0, 4, 3, 5, 2]
     assert sorted(mod.pick(value, proxy_order, chosen=0, k=10)) == list(range(6))   # all, each once
     assert mod.pick(value, proxy_order, chosen=1, k=2) == [0, 1]
-    for bad in (["--k", "1", "--out", "x"], ["--value", "proxy", "--out", "x"]):
+    for bad in (["--k", "1", "--out", "x"], ["--value", "proxy", "--out", "x"], ["--rollout", "-1", "--out", "x"]):
         with pytest.raises(SystemExit):
             mod.main(bad)
 
@@ -404,6 +404,7 @@ def test_the_oracle_record_pairs_each_episode_with_ours_and_lookahead_on_the_sam
     assert mod.main([str(tmp_path / "out"), "--study", str(study), "--record", str(tmp_path / "rec")]) == 0
     row = (tmp_path / "rec" / "runs.csv").read_text().splitlines()[1].split(",")
     assert row[:5] == ["sep2", "blob1", "0", "emd", "2"] and float(row[7]) == 20.0 and float(row[8]) == 18.0
+    assert row[9].endswith("--seeds 0 --k 2 --value emd --rollout 0 --out OUT")
     table = capsys.readouterr().out.splitlines()[-1]
     # 15 against OURS's 20 on seed 0: -25 %; OURS's median over all its seeds (20) first reached at sweep 2
     assert "| 15.00 | 20.00 | 18.00 | -25.0 % | 1 of 1 | sweep 2 of 2 (20.00 mm) | 2.50 / 2.50 | 1 of 2 |" in table

@@ -73,6 +73,9 @@ def main(argv=None) -> int:
     for root in map(Path, args.out):
         for bundle, seed, summary, steps, curve in episodes(root):
             value, k = step_value(steps), len(steps[0]["picks"])
+            rollout = int(steps[0].get("rollout", 0))
+            if rollout:
+                value = f"{value}, rollout {rollout}"
             task, init = TASKS[bundle]
             groups[(bundle, value)].append((seed, summary, steps, curve))
             rows.append({"task": task, "init": init, "seed": seed, "value": value, "k": k,
@@ -81,7 +84,7 @@ def main(argv=None) -> int:
                          "ours_final_emd_mm": ref[(task, init, "ours")].get(seed, ""),
                          "lookahead_final_emd_mm": ref[(task, init, "lookahead")].get(seed, ""),
                          "command": f"python benchmarks/bench_oracle.py --task {bundle} --seeds {seed} --k {k} "
-                                    f"--value {value} --out OUT"})
+                                    f"--value {value.split(',')[0]} --rollout {rollout} --out OUT"})
     if not rows:
         print(f"no bench_oracle.py episodes under {', '.join(args.out)}", file=sys.stderr)
         return 1

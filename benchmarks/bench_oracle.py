@@ -75,7 +75,7 @@ def run(task: str, seed: int, k: int, value_kind: str, material: str, out_dir: P
     log = (out_dir / "oracle.jsonl").open("w")
 
     def oracle_plan(current, target, rng):
-        sweep = plan(current, target, rng)
+        plan(current, target, rng)               # LOOKAHEAD's candidates and its choice, in last_info
         info = planner.last_info
         value, proxy = np.asarray(info["value_mm"]), np.asarray(info["scores"])
         trap = planner._trap_cost(current, target) if value_kind == "emd+trap" else (lambda h: 0.0)
@@ -96,12 +96,12 @@ def run(task: str, seed: int, k: int, value_kind: str, material: str, out_dir: P
                     break
                 world.execute(Sweep(s2[0], e2[0], planner.width_m))
                 after = world.observe()
-            score.append(emd_mm(after, target) + trap(after) if rollout else emd[-1] + trap(after))
+            score.append((emd_mm(after, target) if rollout else emd[-1]) + trap(after))
         scene.place_particles(pos, vel)
         calls[0] += 1
         best = picks[int(np.argmin(score))]
-        log.write(json.dumps({"value": value_kind, "rollout": rollout, "picks": picks, "emd_mm": emd, "value_mm": score, "chosen": best,
-                              "ours_emd_mm": emd[0], "lookahead_emd_mm": emd[picks.index(int(info["best"]))],
+        log.write(json.dumps({"value": value_kind, "rollout": rollout, "picks": picks, "emd_mm": emd,
+                              "value_mm": score, "chosen": best, "ours_emd_mm": emd[0], "lookahead_emd_mm": emd[picks.index(int(info["best"]))],
                               "emd_now_mm": emd_mm(current, target)}) + "\n")
         log.flush()
         return Sweep(info["candidate_starts_m"][best], info["candidate_ends_m"][best], planner.width_m,

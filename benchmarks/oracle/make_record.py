@@ -72,19 +72,17 @@ def main(argv=None) -> int:
     rows = []
     for root in map(Path, args.out):
         for bundle, seed, summary, steps, curve in episodes(root):
-            value, k = step_value(steps), len(steps[0]["picks"])
-            rollout = int(steps[0].get("rollout", 0))
-            if rollout:
-                value = f"{value}, rollout {rollout}"
+            value, k, rollout = step_value(steps), len(steps[0]["picks"]), int(steps[0].get("rollout", 0))
+            label = f"{value}, rollout {rollout}" if rollout else value
             task, init = TASKS[bundle]
-            groups[(bundle, value)].append((seed, summary, steps, curve))
-            rows.append({"task": task, "init": init, "seed": seed, "value": value, "k": k,
+            groups[(bundle, label)].append((seed, summary, steps, curve))
+            rows.append({"task": task, "init": init, "seed": seed, "value": label, "k": k,
                          "initial_emd_mm": f"{summary['initial_emd_mm']:.9f}",
                          "final_emd_mm": f"{summary['final_emd_mm']:.9f}",
                          "ours_final_emd_mm": ref[(task, init, "ours")].get(seed, ""),
                          "lookahead_final_emd_mm": ref[(task, init, "lookahead")].get(seed, ""),
                          "command": f"python benchmarks/bench_oracle.py --task {bundle} --seeds {seed} --k {k} "
-                                    f"--value {value.split(',')[0]} --rollout {rollout} --out OUT"})
+                                    f"--value {value} --rollout {rollout} --out OUT"})
     if not rows:
         print(f"no bench_oracle.py episodes under {', '.join(args.out)}", file=sys.stderr)
         return 1

@@ -52,7 +52,8 @@ class SweepMotionPlanner:
         grid: the workspace; sweeps must lie in it (up to ``sweep_margin_m``).
         geometry: heights, park point and sampling (:class:`~hardware.path.SweepGeometry`).
         sweep_speed_mps: tool speed limit along the sweep; ``move_speed_mps`` elsewhere.
-        velocity_scale, acceleration_scale: fractions of the joint limits given to toppra.
+        velocity_scale: fraction of the joint velocity limits given to toppra.
+        acceleration_scale: fraction of the joint acceleration limits given to toppra.
         cartesian_accel_mps2: tool acceleration limit given to toppra.
         validation_margin: trajectories are validated against ``margin x`` the model's limits.
         envelope_margin_m: the tool may leave the workspace rectangle by this much (to the park point).

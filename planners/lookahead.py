@@ -69,8 +69,9 @@ class LookaheadPlanner(Planner):
         memory: observed sweeps the fit uses.
         prior: the sweep model's parameters before any observation (a dict of
             :class:`~planners.sweep_model.SweepModelParams` fields; ``None``: its default prior).
-        alpha_plus, alpha_minus, n_samples, delta_refine_m, delta_min_m, ot_mode, back_offsets_m,
-        solver: OURS's candidate generation (:class:`~planners.ours.OursPlanner`).
+        alpha_plus: OURS's candidate generation (:class:`~planners.ours.OursPlanner`), with
+            ``alpha_minus``, ``n_samples``, ``delta_refine_m``, ``delta_min_m``, ``ot_mode``,
+            ``back_offsets_m`` and ``solver``.
         wall_band_m: cells whose centre lies this close to the grid's edge count as against a wall (m).
         trap_weight: weight of the wall-band term ``trap`` (0: off; the value is the plain predicted EMD).
         heap: where the model puts a sweep's arriving load: ``"ahead"``, at the end line or ``ahead_m``

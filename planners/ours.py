@@ -142,7 +142,8 @@ class OursPlanner(Planner):
         n_samples: ``L``, the number of edges sampled from ``T``.
         delta_refine_m: spacing of the interpolated sweep ends, metres.
         delta_min_m: shortest sweep considered, metres (``None``: one cell).
-        solver, ot_mode: see :func:`planners.ot.transport_plan`.
+        solver: see :func:`planners.ot.transport_plan`.
+        ot_mode: see :func:`planners.ot.transport_plan`.
         back_offsets_m: distances (metres, >= 0) by which every candidate's start is also moved back
             along its edge, each giving a scored candidate; starts stop at the workspace boundary.
             ``(0,)`` (default) is the paper's candidate set; keep 0 in the list to keep its candidates.

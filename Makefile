@@ -1,7 +1,10 @@
 # A fresh start in two commands (README, "Quick start"):
 #   make demo    one episode: python -m sandsim +task=letter planner=ours
 #   make test    the test suite: python -m pytest -n 2  (extra pytest arguments: make test PYTEST_ARGS='-m "not slow"')
-# Both first create the project's environment, .venv (Python 3.11), when it is missing or older than
+# and the documentation site (docs/, mkdocs.yml; CI runs it after make test):
+#   make docs    python -m mkdocs build --strict into site/: any warning (a broken link or anchor, a page
+#                missing from the nav, a docstring griffe cannot read) fails it
+# All three first create the project's environment, .venv (Python 3.11), when it is missing or older than
 # pyproject.toml or constraints.txt, and install into it exactly the versions pinned in constraints.txt.
 # `make lock` pins them again after a change of the dependencies in pyproject.toml.
 
@@ -10,13 +13,17 @@ VENV := .venv
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: demo test env lock
+.PHONY: demo test docs env lock
 
 demo: $(STAMP)
 	$(VENV)/bin/python -m sandsim +task=letter planner=ours
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -n 2 $(PYTEST_ARGS)
+
+# NO_MKDOCS_2_WARNING: Material for MkDocs prints a banner about its end of life on every build
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/python -m mkdocs build --strict --site-dir site
 
 env: $(STAMP)
 

@@ -11,6 +11,7 @@ theme:
     - navigation.sections
     - navigation.top
     - navigation.footer
+    - toc.integrate
     - search.highlight
     - content.code.copy
   palette:

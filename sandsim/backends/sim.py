@@ -43,6 +43,10 @@ class SimWorld(World):
         walls: workspace walls keep the material on the table.
         z_max_m: domain height (m).
         initial_settle_s: at most this long to settle the initial distribution (s).
+        pile_cache: reuse a settled initial pile from :mod:`sandsim.sim.pile_cache` when the same
+            one was settled before (bit-identical to settling it again); ``False``: always settle.
+        pile_cache_dir: the cache's folder (``None``: ``$SANDSIM_CACHE_DIR/piles`` or
+            ``~/.cache/sandsim/piles``).
 
     Every setting is checked here, before the episode runs.
     """
@@ -50,7 +54,8 @@ class SimWorld(World):
     name = "sim"
 
     def __init__(self, grid: Grid, volume_m3: float, material="sand", arch: str = "cpu", solver=None, spatula=None,
-                 camera=None, walls: bool = True, z_max_m: float = 0.6, initial_settle_s: float = 4.0, **_ignored):
+                 camera=None, walls: bool = True, z_max_m: float = 0.6, initial_settle_s: float = 4.0,
+                 pile_cache: bool = True, pile_cache_dir=None, **_ignored):
         super().__init__(grid, volume_m3)
         from sandsim.sim.camera import DepthCamera
         from sandsim.sim.materials import load_material
@@ -71,7 +76,16 @@ class SimWorld(World):
         self.scene = Scene(self.material, grid, params, spat, walls=walls, z_max_m=z_max_m,
                            camera=DepthCamera(**cam), camera_frames=frames, arch=arch)
         self.initial_settle_s = float(initial_settle_s)
+        if not isinstance(pile_cache, bool):
+            raise ValueError(f"backend.pile_cache={pile_cache!r} must be true or false")
+        if pile_cache_dir is not None and not isinstance(pile_cache_dir, str):
+            raise ValueError(f"backend.pile_cache_dir={pile_cache_dir!r} must be a folder path or null")
+        from sandsim.sim.pile_cache import PileCache
+
+        self.pile_cache = PileCache(pile_cache_dir) if pile_cache else None
         self.n_particles = self.material.particles_for_volume(self.volume_m3)
+        if self.n_particles < 1:
+            raise ValueError(f"volume_m3={self.volume_m3:g} holds no particle of material {self.material.name!r}")
         cap = self.scene.capacity_for()
         if self.n_particles > cap:
             raise ValueError(f"volume_m3={self.volume_m3:g} needs {self.n_particles} particles of material "
@@ -98,9 +112,25 @@ class SimWorld(World):
         from sandsim.sim.solver import SimulationError
 
         rng = np.random.default_rng([int(init.seed), 99])
+        scene = self.scene
         try:
-            self.scene.spawn(init, self.volume_m3, rng, settle=False)
-            self.reset_info = self.scene.settle(self.initial_settle_s)
+            n = self.material.particles_for_volume(self.volume_m3)
+            pos = scene.spawn_positions(init, n, rng)
+            cache, key, hit = self.pile_cache, None, None
+            if cache is not None:
+                from sandsim.sim.runtime import ensure_taichi
+
+                key = cache.key(scene, pos, self.initial_settle_s, 1e-3, ensure_taichi(scene.solver.arch))
+                hit = cache.load(key)
+            if hit is not None:
+                scene.restore(hit[0])
+                self.reset_info = {**hit[1], "pile_cache": "hit"}
+            else:
+                scene.place_particles(pos)
+                self.reset_info = scene.settle(self.initial_settle_s, speed_mps=1e-3)
+                if cache is not None:
+                    cache.store(key, scene.state(), self.reset_info)
+                    self.reset_info = {**self.reset_info, "pile_cache": "stored"}
         except SimulationError as exc:
             raise WorldError(f"sim: {exc}") from None
         self._reset = True

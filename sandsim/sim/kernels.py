@@ -897,31 +897,19 @@ def max_overlap(x: V3A, nb: IA2, nnb: IA, n: ti.i32, d: ti.f32, out: FA):
             ti.atomic_max(out[1], 0.5 * d - x[i].z)
 
 
-@ti.kernel
-def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, x2: V3A, v2: V3A, xa2: V3A,
-            cnt2: IA, pid2: IA, cid: IA, perm: IA, order: IA, act: IA, flag: IA, nb: IA2, nnb: IA,
-            wsh: FA2, lam: FA2, lams: FA2, count: IA, start: IA, cursor: IA, prm: FA, out: FA, gout: FA,
-            bsum: IA, res: FA, n: ti.i32, na_old: ti.i32, rebuild: ti.i32, resort: ti.i32, radius: ti.f64,
-            sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(), deep: ti.template(), dt: ti.f32,
-            g: ti.f32, vcap: ti.f32,
-            damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template(), par: ti.template(),
-            deep_all: ti.template()):
-    """One substep after the prediction, fused into one launch (Taichi's per-launch cost, ~0.2 ms
-    from Python, and its ~50 us per parallel loop are paid once, or not at all with serial loops):
-    the neighbour-list rebuild (with ``rebuild = 1``, see :func:`_rebuild`), shares,
-    pre-stabilisation, contact iterations, friction, deep-overlap bound, velocity update, and
-    the prediction of the next substep (Macklin et al. 2014, Alg. 1, lines 1-3, moved to the end
-    of the substep before so the rebuild check needs no launch of its own).
-
-    Every pass is a Jacobi pass: it reads neighbours from a snapshot ``q`` taken before it and
-    writes only its own particle, so the result depends neither on the particle order nor on the
-    number of threads (bit-identical serial and on 2 CPU threads, tested). In-place (Gauss-Seidel)
-    sweeps, tried first, drifted piles towards the start of the order and raced on several threads.
-
-    Writes to ``res`` (on the CPU a NumPy array, read in place: returning a 16-vector cost ~90 us
-    per launch) ``out[0:5]`` of :func:`_update`, then 5 the largest distance of a predicted
-    position from its place at the last build, 6 the active count, 7 the largest neighbour count
-    of the rebuild (0 without one), 8 positions finite at the rebuild (1 without one)."""
+@ti.func
+def _substep(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.template(), xb: ti.template(),
+             xa: ti.template(), cnt: ti.template(), pid: ti.template(), x2: ti.template(), v2: ti.template(),
+             xa2: ti.template(), cnt2: ti.template(), pid2: ti.template(), cid: ti.template(), perm: ti.template(),
+             order: ti.template(), act: ti.template(), flag: ti.template(), nb: ti.template(), nnb: ti.template(),
+             wsh: ti.template(), lam: ti.template(), lams: ti.template(), count: ti.template(), start: ti.template(),
+             cursor: ti.template(), prm: ti.template(), out: ti.template(), gout: ti.template(), bsum: ti.template(),
+             res: ti.template(), n: ti.i32, na_old: ti.i32, rebuild: ti.i32, resort: ti.i32, radius: ti.f64,
+             sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(), deep: ti.template(), dt: ti.f32,
+             g: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template(),
+             par: ti.template(), deep_all: ti.template()) -> ti.i32:
+    """The body of :func:`substep` (and of each substep of :func:`substeps`); returns the active
+    count after it."""
     # without a rebuild, _rebuild gets no particles and does nothing (its loops have empty ranges):
     # one compiled kernel for both cases, which halves the compile time of a process's first substeps
     # (an empty parallel loop still costs its dispatch, ~50 us on the CPU, only in parallel mode)
@@ -957,3 +945,123 @@ def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, 
     res[6] = ti.cast(na, ti.f32)
     res[7] = ti.cast(kmax, ti.f32)
     res[8] = ti.cast(finite, ti.f32)
+    return na
+
+
+@ti.kernel
+def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, x2: V3A, v2: V3A, xa2: V3A,
+            cnt2: IA, pid2: IA, cid: IA, perm: IA, order: IA, act: IA, flag: IA, nb: IA2, nnb: IA,
+            wsh: FA2, lam: FA2, lams: FA2, count: IA, start: IA, cursor: IA, prm: FA, out: FA, gout: FA,
+            bsum: IA, res: FA, n: ti.i32, na_old: ti.i32, rebuild: ti.i32, resort: ti.i32, radius: ti.f64,
+            sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(), deep: ti.template(), dt: ti.f32,
+            g: ti.f32, vcap: ti.f32,
+            damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template(), par: ti.template(),
+            deep_all: ti.template()):
+    """One substep after the prediction, fused into one launch (Taichi's per-launch cost, ~0.2 ms
+    from Python, and its ~50 us per parallel loop are paid once, or not at all with serial loops):
+    the neighbour-list rebuild (with ``rebuild = 1``, see :func:`_rebuild`), shares,
+    pre-stabilisation, contact iterations, friction, deep-overlap bound, velocity update, and
+    the prediction of the next substep (Macklin et al. 2014, Alg. 1, lines 1-3, moved to the end
+    of the substep before so the rebuild check needs no launch of its own).
+
+    Every pass is a Jacobi pass: it reads neighbours from a snapshot ``q`` taken before it and
+    writes only its own particle, so the result depends neither on the particle order nor on the
+    number of threads (bit-identical serial and on 2 CPU threads, tested). In-place (Gauss-Seidel)
+    sweeps, tried first, drifted piles towards the start of the order and raced on several threads.
+
+    Writes to ``res`` (on the CPU a NumPy array, read in place: returning a 16-vector cost ~90 us
+    per launch) ``out[0:5]`` of :func:`_update`, then 5 the largest distance of a predicted
+    position from its place at the last build, 6 the active count, 7 the largest neighbour count
+    of the rebuild (0 without one), 8 positions finite at the rebuild (1 without one)."""
+    _substep(x, p, q, v, xb, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, flag, nb, nnb, wsh, lam,
+             lams, count, start, cursor, prm, out, gout, bsum, res, n, na_old, rebuild, resort, radius, sleep_steps,
+             prestab, iters, deep, dt, g, vcap, damp, v_sleep, ser, light, par, deep_all)
+
+
+DA = ti.types.ndarray(dtype=ti.f64, ndim=1)
+
+
+@ti.kernel
+def substeps(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, x2: V3A, v2: V3A, xa2: V3A,
+             cnt2: IA, pid2: IA, cid: IA, perm: IA, order: IA, act: IA, flag: IA, nb: IA2, nnb: IA,
+             wsh: FA2, lam: FA2, lams: FA2, count: IA, start: IA, cursor: IA, prm: FA, out: FA, gout: FA,
+             bsum: IA, res: FA, tool: FA2, ictl: IA, fctl: DA, radius: ti.f64, sleep_steps: ti.i32,
+             prestab: ti.template(), iters: ti.template(), deep: ti.template(), dt: ti.f32, g: ti.f32, vcap: ti.f32,
+             damp: ti.f32, v_sleep: ti.f32, deep_all: ti.template()):
+    """Up to ``ictl[0]`` substeps in one launch, every loop serial (the CPU's mode for fewer
+    awake grains than the solver's parallel threshold): each substep is exactly :func:`substep`
+    with the decisions the host makes between launches taken here instead, in the same
+    arithmetic, so a run gives the same bits as one launch per substep (tested):
+
+    * rebuild when forced (first substep only), when grains woke in the last substep, or when
+      ``moved + 0.1 r > 0.5 skin r`` (in double precision, as on the host); re-sort the arrays on
+      every ``ictl[3]``-th rebuild counted from ``ictl[2]``;
+    * with ``ictl[4] = 1`` the spatula's pose of substep ``s`` is row ``s`` of ``tool``: its pose
+      now (x, y, z, cos yaw, sin yaw), at the substep's start (the same five) and the most it
+      pushes a grain per iteration (``prm`` S[6:16] and T[9]);
+    * stop early after a failed rebuild (non-finite positions or more than ``MAX_NEIGHBOURS``
+      neighbours: 3), escaped or non-finite grains (2), at rest (1: with ``ictl[5] = c > 0``, at
+      every ``c``-th substep counted from ``-ictl[7]``, when no grain is awake or the fastest moves
+      slower than ``fctl[2]`` m/s), or once ``ictl[6]`` grains or more are active (4: the host
+      then goes on in the parallel mode).
+
+    Inputs ``ictl``: 0 substeps, 1 forced rebuild, 2 rebuilds so far, 3 re-sort period, 4 tool
+    rows, 5 rest-test period, 6 active limit, 7 substeps of the rest test already done, 9 n,
+    10 active count; ``fctl``: 0 ``0.1 r``, 1 ``0.5 skin r``, 2 rest speed, 3 last ``moved``,
+    4 grains woken in the last substep. Outputs: ``ictl[8]`` substeps done, ``ictl[11]`` stop
+    code, 12 rebuilds done, 13 active count, 14 largest neighbour count of the last rebuild,
+    15 its positions finite; ``fctl[5]`` the largest ``max_speed`` over the substeps; ``res`` as
+    after :func:`substep` (the last substep's)."""
+    nsteps = ictl[0]
+    force = ictl[1]
+    n = ictl[9]
+    na = ictl[10]
+    woke = fctl[4]
+    moved = fctl[3]
+    vmax = ti.cast(0.0, ti.f32)
+    done, stop, nreb, kmax, finite = 0, 0, 0, ictl[14], ictl[15]
+    ti.loop_config(serialize=True)
+    for s in range(nsteps):
+        rebuild = 0
+        if force == 1 or woke > 0.0 or moved + fctl[0] > fctl[1]:
+            rebuild = 1
+        resort = 0
+        if rebuild == 1 and (ictl[2] + nreb) % ictl[3] == 0:
+            resort = 1
+        if ictl[4] == 1:
+            for a in ti.static(range(10)):
+                prm[16 + 6 + a] = tool[s, a]
+            prm[32 + 9] = tool[s, 10]
+        na_after = _substep(x, p, q, v, xb, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, flag, nb,
+                            nnb, wsh, lam, lams, count, start, cursor, prm, out, gout, bsum, res, n, na, rebuild,
+                            resort, radius, sleep_steps, prestab, iters, deep, dt, g, vcap, damp, v_sleep, True, True,
+                            0, deep_all)
+        done += 1
+        force = 0
+        woke = ti.cast(res[4], ti.f64)
+        moved = ti.cast(res[5], ti.f64)
+        vmax = ti.max(vmax, res[0])
+        if rebuild == 1:
+            nreb += 1
+            na = na_after
+            kmax = ti.cast(res[7], ti.i32)
+            finite = ti.cast(res[8], ti.i32)
+            if finite == 0 or kmax > MAX_NEIGHBOURS:
+                stop = 3
+                break
+        if res[2] > 0.0:
+            stop = 2
+            break
+        if ictl[5] > 0 and (done + ictl[7]) % ictl[5] == 0 and (res[3] == 0.0 or ti.cast(res[0], ti.f64) < fctl[2]):
+            stop = 1
+            break
+        if na >= ictl[6]:
+            stop = 4
+            break
+    ictl[8] = done
+    ictl[11] = stop
+    ictl[12] = nreb
+    ictl[13] = na
+    ictl[14] = kmax
+    ictl[15] = finite
+    fctl[5] = ti.cast(vmax, ti.f64)

@@ -51,6 +51,7 @@ def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool
             return _state["arch"]
     import taichi as ti
 
+    _short_source_positions()
     target = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "auto": ti.gpu}[arch]
     kwargs = dict(arch=target, default_fp=ti.f32, default_ip=ti.i32, debug=debug,
                   offline_cache=True, log_level=ti.WARN, kernel_profiler=kernel_profiler)
@@ -99,3 +100,32 @@ def reset_taichi() -> None:
     ti.reset()
     _state["arch"] = None
     log.info("Taichi runtime reset for a new job")
+
+
+def _short_source_positions() -> None:
+    """Make Taichi's kernel compilation front end (the Python AST transform, which runs in every
+    process, offline cache or not) cheaper: for every statement it formats a source excerpt with
+    a caret line through ``textwrap`` for its error messages, 40-50 % of the transform's time
+    (about 4 s per process for the solver's kernels on the 2-core machine). The short form keeps
+    the file, line, function and the source line. Set ``SANDSIM_TAICHI_FULL_POSITIONS=1`` to keep
+    Taichi's own. The compiled code does not change (debug strings only)."""
+    if os.environ.get("SANDSIM_TAICHI_FULL_POSITIONS"):
+        return
+    try:
+        from taichi.lang.ast import ast_transformer_utils as atu
+    except ImportError:  # pragma: no cover - another Taichi layout: leave it alone
+        return
+    ctx = getattr(atu, "ASTTransformerContext", None)
+    if ctx is None or getattr(ctx, "_sandsim_short", False) or not hasattr(ctx, "get_pos_info"):
+        return
+
+    def get_pos_info(self, node):
+        line = node.lineno + self.lineno_offset
+        try:
+            src = self.src[node.lineno - 1].strip()
+        except (IndexError, AttributeError, TypeError):
+            src = ""
+        return f'File "{self.file}", line {line}, in {self.func.func.__name__}:\n{src}\n'
+
+    ctx.get_pos_info = get_pos_info
+    ctx._sandsim_short = True

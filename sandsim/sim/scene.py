@@ -202,33 +202,55 @@ class Scene:
                              f"more than fit the {self.grid.extent_m} workspace up to z = {self.z_max_m} m ({cap})")
         if n < 1:
             raise ValueError(f"volume_m3={volume_m3:g} holds no particle of material {self.material.name!r}")
-        rng = rng if rng is not None else np.random.default_rng(0)
-        x0, x1, y0, y1 = self.grid.extent_m
-        pos = spawn_from_profile(init, n, self.material.radius_m, (x0, x1, y0, y1), rng, self.z_max_m)
-        self.place_particles(pos)
+        self.place_particles(self.spawn_positions(init, n, rng))
         if settle:
             self.settle(max_settle_s)
         return n
 
+    def spawn_positions(self, init, n: int, rng=None) -> np.ndarray:
+        """The ``(n, 3)`` non-overlapping positions (m) :meth:`spawn` lays out after ``init``."""
+        rng = rng if rng is not None else np.random.default_rng(0)
+        x0, x1, y0, y1 = self.grid.extent_m
+        return spawn_from_profile(init, n, self.material.radius_m, (x0, x1, y0, y1), rng, self.z_max_m)
+
+    def state(self) -> dict:
+        """The simulation's state (:meth:`GranularSolver.state`): restoring it with :meth:`restore`
+        continues bit for bit."""
+        return self.solver.state()
+
+    def restore(self, state: dict) -> None:
+        """Continue from a :meth:`state` of a scene with the same material, settings and workspace."""
+        n = int(state["n"])
+        if n > self._built_capacity:
+            self.solver.build(n)
+            self._built_capacity = n
+        self.solver.restore(state)
+
     # ------------------------------------------------------------------------------------------
     def step(self, duration_s: float) -> dict:
         """Advance ``duration_s`` seconds (whole substeps); returns the last substep's info."""
-        info = {"max_speed_mps": 0.0, "awake": self.n}
-        for _ in range(max(1, int(round(duration_s * self.params.substep_hz)))):
-            info = self.solver.substep()
-        return info
+        a = self.solver.advance(max(1, int(round(duration_s * self.params.substep_hz))))
+        return {"max_speed_mps": a["last_max_speed_mps"], "awake": a["awake"]}
+
+    #: the rest test of :meth:`settle` runs every this many seconds of simulated time
+    REST_TEST_S = 0.05
 
     def settle(self, max_time_s: float = 4.0, speed_mps: float = 1e-3) -> dict:
         """Step until every particle sleeps or moves slower than ``speed_mps``, at most
-        ``max_time_s``. Returns ``{'settle_s', 'max_speed_mps', 'awake', 'settled'}``."""
+        ``max_time_s``; the test is made every :attr:`REST_TEST_S` of simulated time. Returns
+        ``{'settle_s', 'max_speed_mps', 'awake', 'settled'}``."""
         t0 = self.time_s
-        info = {"max_speed_mps": 0.0, "awake": self.n}
-        chunk = max(1, int(0.05 * self.params.substep_hz))
-        while self.time_s - t0 < max_time_s:
+        dt = self.params.dt_s
+        chunk = max(1, int(self.REST_TEST_S * self.params.substep_hz))
+        chunks, t = 0, t0
+        while t - t0 < max_time_s:  # the chunks that start within max_time_s (the solver's float clock)
             for _ in range(chunk):
-                info = self.solver.substep()
-            if info["awake"] == 0 or info["max_speed_mps"] < speed_mps:
-                break
+                t += dt
+            chunks += 1
+        info = {"max_speed_mps": 0.0, "awake": self.n}
+        if chunks:
+            a = self.solver.advance(chunks * chunk, rest_every=chunk, rest_speed_mps=speed_mps)
+            info = {"max_speed_mps": a["last_max_speed_mps"], "awake": a["awake"]}
         settled = info["awake"] == 0 or info["max_speed_mps"] < speed_mps
         return {"settle_s": self.time_s - t0, "max_speed_mps": info["max_speed_mps"], "awake": info["awake"],
                 "settled": bool(settled)}
@@ -299,19 +321,14 @@ class Scene:
         steps = max(1, int(math.ceil((t[-1] - t[0]) / dt)))
         vmax = 0.0
 
-        def pose(tt):
-            return (float(np.interp(tt, t, pos[:, 0])), float(np.interp(tt, t, pos[:, 1])),
-                    float(np.interp(tt, t, pos[:, 2])), float(np.interp(tt, t, yaw)))
-
-        prev = pose(t[0])
+        tt = np.minimum(t[0] + np.arange(1, steps + 1) * dt, t[-1])  # as pose(min(t0 + k dt, t_end)), k = 1..steps
+        tt = np.concatenate([[t[0]], tt])
+        poses = np.column_stack([np.interp(tt, t, pos[:, 0]), np.interp(tt, t, pos[:, 1]),
+                                 np.interp(tt, t, pos[:, 2]), np.interp(tt, t, yaw)])
         try:
-            for k in range(1, steps + 1):
-                cur = pose(min(t[0] + k * dt, t[-1]))
-                self.solver.set_tool(cur, prev, **dims)
-                self.tool_pose = cur
-                info = self.solver.substep()
-                vmax = max(vmax, info["max_speed_mps"])
-                prev = cur
+            self.solver.set_tool(tuple(poses[1]), tuple(poses[0]), **dims)
+            self.tool_pose = tuple(float(c) for c in poses[-1])
+            vmax = self.solver.advance(steps, tool=self.solver.tool_rows(poses, dims["half_width_m"]))["max_speed_mps"]
         finally:
             self.solver.set_tool(None)
             self.tool_pose = None

@@ -297,6 +297,49 @@ class GranularSolver:
         self._predicted = None
         self.rebuild()
 
+    #: the Taichi arrays of one row per particle that :meth:`state` saves (the grid's cell arrays,
+    #: ``gout``, ``bsum`` and ``out`` are rewritten before every read and are left out)
+    STATE_ARRAYS = ("x", "p", "v", "xb", "xa", "x2", "p2", "v2", "xa2", "cnt", "pid", "flag", "cid", "perm", "nnb",
+                    "cnt2", "pid2", "order", "act", "nb", "lam", "wsh", "lams")
+    #: the host's scalars that :meth:`state` saves
+    STATE_SCALARS = ("n", "na", "time_s", "substeps", "rebuilds", "max_neighbours", "_force_rebuild", "_moved")
+
+    def state(self) -> dict:
+        """Everything a later substep reads, as NumPy arrays: the particle arrays
+        (:attr:`STATE_ARRAYS`, rows ``0:n``), the parameter vector, the last substep's results and
+        the host's counters. :meth:`restore` on a solver of the same material, settings and
+        domain continues bit for bit as this one would (tested)."""
+        out = {name: getattr(self, name).to_numpy()[: self.n] for name in self.STATE_ARRAYS}
+        out["prm"] = self._prm.copy()
+        out["last_out"] = np.asarray(self._last_out, np.float32).copy()
+        for name in self.STATE_SCALARS:
+            out[name] = np.asarray(getattr(self, name))
+        pred = self._predicted
+        out["predicted"] = np.asarray(pred if pred is not None else (np.nan, np.nan, -1), np.float64)
+        return out
+
+    def restore(self, state: dict) -> None:
+        """Put this solver into a :meth:`state` (arrays are allocated for its particle count when
+        the solver has fewer)."""
+        n = int(state["n"])
+        if not self._built or self.capacity < n:
+            self.build(max(n, 1))
+        for name in self.STATE_ARRAYS:
+            arr = getattr(self, name)
+            full = np.zeros(arr.shape + ((3,) if name in self._VEC3 else ()), arr.to_numpy().dtype)
+            full[:n] = state[name]
+            arr.from_numpy(full)
+        self._prm[:] = state["prm"]
+        self._prm_dirty = True
+        self._last_out = np.asarray(state["last_out"], np.float32).copy()
+        for name in self.STATE_SCALARS:
+            value = state[name].item() if hasattr(state[name], "item") else state[name]
+            setattr(self, name, type(getattr(self, name))(value) if name != "_force_rebuild" else bool(value))
+        pred = np.asarray(state["predicted"], np.float64)
+        self._predicted = None if pred[2] < 0 else (float(pred[0]), float(pred[1]), int(pred[2]))
+
+    _VEC3 = ("x", "p", "v", "xb", "xa", "x2", "p2", "v2", "xa2")
+
     # The readers below return row ``i`` for the ``i``-th particle given to :meth:`set_particles`
     # (``spawn_order=True``, the default): rebuilds re-sort the arrays by cell every
     # :attr:`RESORT_EVERY` rebuilds, and ``pid`` maps the solver's rows back. ``spawn_order=False``
@@ -369,8 +412,9 @@ class GranularSolver:
     #: fewest active particles for which the heavy passes run as parallel loops on a multi-threaded
     #: CPU (a parallel loop costs ~50 us to dispatch on Taichi's CPU backend, even with nothing to do;
     #: on the 2-core machine, all awake: 3000 grains 3.0 ms serial vs 3.8-4.4 ms parallel, 6000 equal,
-    #: 10 000 12.8-13.5 vs 12.5 ms)
-    PARALLEL_MIN_ACTIVE = 8000
+    #: 10 000 12.8-13.5 vs 12.5 ms). Serial substeps also run many to a launch (:meth:`advance`), and
+    #: an episode below the threshold compiles one variant of the big kernel, not two.
+    PARALLEL_MIN_ACTIVE = 10000
     #: on the CPU too, every loop parallel and the sort of the GPU path (tests: the same results);
     #: 2: with the cell slots claimed in reverse particle order, as threads on a GPU may claim them
     GPU_LOOPS_ON_CPU = 0
@@ -386,6 +430,12 @@ class GranularSolver:
         if current_arch() != "cpu" or self.GPU_LOOPS_ON_CPU:
             return False, False, int(self.GPU_LOOPS_ON_CPU) if current_arch() == "cpu" else 1
         return True, cpu_threads() == 1 or self.na < self.PARALLEL_MIN_ACTIVE, 0
+
+    #: run serial-mode substeps as one launch of :func:`kernels.substeps` (see :meth:`advance`);
+    #: ``False``: one launch per substep (tests: the same bits either way)
+    MULTI_STEP = True
+    #: substeps per launch of :func:`kernels.substeps` at most
+    MAX_STEPS_PER_LAUNCH = 4096
 
     def substep(self) -> dict:
         """Advance one substep; returns ``{'max_speed_mps', 'awake'}`` of this substep.
@@ -408,10 +458,7 @@ class GranularSolver:
             if self._prm_dirty:
                 self.prm.from_numpy(self._prm)
                 self._prm_dirty = False
-        key = (dt, pr.gravity_mps2, sleep_steps)
-        if self._predicted != key:
-            self._moved = K.predict(self.x, self.p, self.v, self.xb, self.cnt, self.act, self.na, dt,
-                                    pr.gravity_mps2, sleep_steps, light)
+        self._ensure_predicted()
         # the lists hold every contact while no particle is more than half the skin from where it
         # was at the build (a margin of 0.1 r covers the corrections within the substep); woken
         # particles need lists of their own
@@ -430,18 +477,133 @@ class GranularSolver:
         out = res.copy() if res is self._res else res.to_numpy()
         self._last_out = out
         self._moved = float(out[5])
-        self._predicted = key
         self.time_s += dt
         self.substeps += 1
         if rebuild:
             self._rebuilt(int(out[6]), int(out[7]), int(out[8]))
-        x0, x1, y0, y1, zmax = self.bounds_m
+        self._check_escaped(out)
+        return {"max_speed_mps": float(out[0]), "awake": int(out[3])}
+
+    def _ensure_predicted(self) -> None:
+        """The prediction of the next substep, after the particles or their sleep state were
+        changed from outside (a substep predicts its successor at its end)."""
+        pr = self.params
+        key = (pr.dt_s, pr.gravity_mps2, self._sleep_steps())
+        if self._predicted != key:
+            light = self._loop_modes()[0]
+            self._moved = K.predict(self.x, self.p, self.v, self.xb, self.cnt, self.act, self.na, pr.dt_s,
+                                    pr.gravity_mps2, key[2], light)
+        self._predicted = key
+
+    def _check_escaped(self, out) -> None:
         if out[2] > 0:
+            x0, x1, y0, y1, zmax = self.bounds_m
             raise SimulationError(
                 f"{int(out[2])} particle(s) became non-finite or left the domain "
                 f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}], z in [0, {zmax:g}] m at t = {self.time_s:.3f} s "
                 f"(the simulation blew up)")
-        return {"max_speed_mps": float(out[0]), "awake": int(out[3])}
+
+    def tool_rows(self, poses, half_width_m: float) -> np.ndarray:
+        """The spatula's per-substep rows for :meth:`advance`: ``poses`` is ``(S + 1, 4)``
+        ``(x, y, z_bottom, yaw_rad)``, the pose at the start and after each of ``S`` substeps.
+        Row ``s`` holds exactly what :meth:`set_tool` writes for ``(poses[s + 1], poses[s])``."""
+        poses = [tuple(float(c) for c in row) for row in poses]
+        rows = np.empty((len(poses) - 1, 11), dtype=np.float32)
+        iters = max(1, int(self.params.iterations))
+        r02 = 0.2 * self.material.radius_m
+        for k in range(1, len(poses)):
+            x, y, z, yaw = poses[k]
+            px, py, pz, pyaw = poses[k - 1]
+            step = math.dist((x, y, z), (px, py, pz)) + abs(yaw - pyaw) * half_width_m
+            rows[k - 1] = (x, y, z, math.cos(yaw), math.sin(yaw), px, py, pz, math.cos(pyaw), math.sin(pyaw),
+                           (step + r02) / iters)
+        return rows
+
+    def advance(self, steps: int, tool: np.ndarray | None = None, rest_every: int = 0,
+                rest_speed_mps: float = 0.0) -> dict:
+        """Advance up to ``steps`` substeps with as few launches as the loop mode allows.
+
+        Args:
+            steps: substeps to run.
+            tool: ``None`` (the spatula as set), or the :meth:`tool_rows` of these substeps (the
+                spatula must have been placed with :meth:`set_tool` for its size).
+            rest_every: with ``c > 0``, stop after every ``c``-th substep at which no grain is
+                awake or the fastest moves slower than ``rest_speed_mps`` (the rest test of
+                :meth:`sandsim.sim.Scene.settle`).
+
+        While every loop runs serially (the CPU with one thread, or fewer awake grains than
+        :attr:`PARALLEL_MIN_ACTIVE`), up to :attr:`MAX_STEPS_PER_LAUNCH` substeps are one launch of
+        :func:`kernels.substeps`, which takes the host's decisions on the device in the same
+        arithmetic; otherwise one launch per substep. Either way the same bits result.
+
+        Returns ``{'substeps', 'max_speed_mps' (over them), 'last_max_speed_mps', 'awake',
+        'at_rest'}``."""
+        steps = int(steps)
+        done, vmax, at_rest = 0, 0.0, False
+        last = {"max_speed_mps": 0.0, "awake": self.n}
+        while done < steps and not at_rest:
+            light, ser, par = self._loop_modes()
+            if self.MULTI_STEP and self.n and current_arch() == "cpu" and ser and light and not par:
+                k, v, at_rest = self._launch_steps(min(steps - done, self.MAX_STEPS_PER_LAUNCH), tool, done,
+                                                   rest_every, rest_speed_mps)
+                done += k
+                vmax = max(vmax, v)
+                last = {"max_speed_mps": float(self._last_out[0]), "awake": int(self._last_out[3])}
+                continue
+            if tool is not None:
+                self._set_tool_row(tool[done])
+            last = self.substep()
+            done += 1
+            vmax = max(vmax, last["max_speed_mps"])
+            if rest_every > 0 and done % rest_every == 0:
+                at_rest = last["awake"] == 0 or last["max_speed_mps"] < rest_speed_mps
+        return {"substeps": done, "max_speed_mps": vmax, "last_max_speed_mps": last["max_speed_mps"],
+                "awake": last["awake"], "at_rest": bool(at_rest)}
+
+    def _set_tool_row(self, row) -> None:
+        self._S[6:16] = row[0:10]
+        self._T[9] = row[10]
+        self._prm_dirty = True
+
+    def _launch_steps(self, k: int, tool, offset: int, rest_every: int, rest_speed_mps: float):
+        """One launch of :func:`kernels.substeps` for up to ``k`` substeps (rows ``offset:`` of
+        ``tool``); the host's book-keeping as after as many :meth:`substep` calls."""
+        pr = self.params
+        r = self.material.radius_m
+        self._ensure_predicted()
+        ictl = np.zeros(16, np.int32)
+        fctl = np.zeros(8, np.float64)
+        ictl[0:8] = (k, int(self._force_rebuild), self.rebuilds, self.RESORT_EVERY, int(tool is not None),
+                     int(rest_every), self.PARALLEL_MIN_ACTIVE if cpu_threads() > 1 else 1 << 30,
+                     offset % rest_every if rest_every > 0 else 0)
+        ictl[9:11] = (self.n, self.na)
+        ictl[14:16] = (self.max_neighbours, 1)
+        fctl[0:5] = (0.1 * r, 0.5 * pr.skin_radii * r, rest_speed_mps, self._moved, float(self._last_out[4]))
+        rows = np.ascontiguousarray(tool[offset:offset + k]) if tool is not None else self._no_tool
+        dt = pr.dt_s
+        K.substeps(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.pid, self.x2, self.v2,
+                   self.xa2, self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act,
+                   self.flag, self.nb, self.nnb, self.wsh, self.lam, self.lams, self.cell_count,
+                   self.cell_start, self.cell_cursor, self._prm, self.out, self.gout, self.bsum, self._res, rows, ictl,
+                   fctl, self._list_radius_m, self._sleep_steps(), int(pr.prestab_iterations), int(pr.iterations),
+                   int(pr.overlap_passes), dt, pr.gravity_mps2, pr.speed_cap_mps, math.exp(-pr.damping_per_s * dt),
+                   pr.sleep_speed_mps, bool(self.OVERLAP_PASSES_VISIT_ALL))
+        done, stop, nreb = int(ictl[8]), int(ictl[11]), int(ictl[12])
+        out = self._res.copy()
+        self._last_out = out
+        self._moved = float(out[5])
+        for _ in range(done):  # the same float sum as one substep at a time
+            self.time_s += dt
+        self.substeps += done
+        if done:
+            self._force_rebuild = False
+        if nreb:
+            self.rebuilds += nreb - 1
+            self._rebuilt(int(ictl[13]), int(ictl[14]), int(ictl[15]))
+        self._check_escaped(out)
+        return done, float(fctl[5]), stop == 1
+
+    _no_tool = np.zeros((1, 11), np.float32)
 
     # ------------------------------------------------------------------------------------------
     def max_overlap_m(self) -> tuple[float, float]:

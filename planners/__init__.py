@@ -8,13 +8,13 @@ Usable as a library without the simulator::
 
 from planners.base import NoReachableSweep, Planner, PlannerError, TargetReached
 from planners.baselines import DiffMapPlanner, MaxOTPlanner
-from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, Grid, HeightMap, Sweep
 from planners.metrics import DEFAULT_GRADE_TOLERANCE_M, DEFAULT_IOU_THRESHOLD_M, emd_mm, grade_errors, iou
 from planners.ot import SOLVERS, TransportPlan, emd_m, transport_plan
 from planners.lookahead import LookaheadPlanner
 from planners.ours import OursPlanner, score_sweeps
 from planners.push_model import predicted_ends_m, push
 from planners.sweep_model import SweepModel, SweepModelParams
+from tabletop.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, Grid, HeightMap, Sweep
 
 __all__ = [
     "Grid", "HeightMap", "Sweep", "EmptyHeightMapError", "DEFAULT_SPATULA_WIDTH_M",

@@ -1,7 +1,7 @@
 """The world interface every backend implements (``backend=push_model | sim | hardware``).
 
 An episode drives a world one way: ``reset`` with the initial distribution, then repeatedly
-``observe`` (a :class:`~planners.heightmap.HeightMap` on the observation grid), plan, ``execute``
+``observe`` (a :class:`~tabletop.heightmap.HeightMap` on the observation grid), plan, ``execute``
 a sweep. Backends never call back into the planner or the episode loop.
 """
 
@@ -9,15 +9,11 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from planners.heightmap import Grid, HeightMap, Sweep
 from sandsim.inits import InitialDistribution
+from tabletop.errors import WorldError
+from tabletop.heightmap import Grid, HeightMap, Sweep
 
 __all__ = ["World", "WorldError"]
-
-
-class WorldError(RuntimeError):
-    """The world cannot go on (a simulation blew up, a robot faulted); the episode stops, keeping
-    the metrics it has written so far."""
 
 
 class World(ABC):
@@ -56,6 +52,18 @@ class World(ABC):
         """Particle positions ``(N, 3)`` in the table frame, metres, for worlds that have particles
         (the simulator); ``None`` otherwise. Used by loggers only."""
         return None
+
+    #: :meth:`restore` continues exactly where :meth:`state` was taken (simulated worlds); ``False``
+    #: for a real cell, which a resumed episode observes afresh (:mod:`sandsim.checkpoint`)
+    resumes_exactly = False
+
+    def state(self):
+        """What :meth:`restore` needs to continue from here (picklable; ``None``: nothing)."""
+        return None
+
+    def restore(self, state) -> None:
+        """Continue from a :meth:`state` of a world built with the same settings, instead of
+        :meth:`reset` (an interrupted episode resumed from its checkpoint)."""
 
     def close(self) -> None:
         """Release resources (robot connections, Taichi fields)."""

@@ -1,9 +1,9 @@
-"""Errors of the hardware backend. All are :class:`sandsim.world.WorldError`, so an episode that meets
+"""Errors of the hardware backend. All are :class:`tabletop.errors.WorldError`, so an episode that meets
 one stops safely and keeps the metrics it has written so far."""
 
 from __future__ import annotations
 
-from sandsim.world import WorldError
+from tabletop.errors import WorldError
 
 __all__ = ["HardwareError", "PlanningError", "UnreachableError", "ValidationError", "RobotFault"]
 

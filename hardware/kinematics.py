@@ -7,7 +7,7 @@ Frames and transforms (4 x 4 homogeneous, metres):
   DH convention (J. J. Craig, *Introduction to Robotics*, 3rd ed., Sec. 3.4), the one Franka
   documents; the flange is one more ``TransZ(d_flange)`` after joint 7.
 * ``T_table_tool(q) = T_table_base . T_base_flange(q) . T_flange_tool``: the table frame is the
-  workspace frame of :mod:`planners.heightmap`; ``T_table_base`` is the calibrated base pose and
+  workspace frame of :mod:`tabletop.heightmap`; ``T_table_base`` is the calibrated base pose and
   ``T_flange_tool`` the spatula (both from configuration).
 * The geometric Jacobian of the tool point (Siciliano et al., *Robotics*, Eq. 3.30): column ``i`` is
   ``[z_i x (p_tool - p_i); z_i]`` with ``z_i, p_i`` the axis and origin of joint frame ``i``.

@@ -1,4 +1,4 @@
-"""From a planned :class:`~planners.heightmap.Sweep` to the tool poses of one sweep motion.
+"""From a planned :class:`~tabletop.heightmap.Sweep` to the tool poses of one sweep motion.
 
 A sweep motion is five segments, each starting and ending at rest (table frame, metres):
 
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hardware.errors import PlanningError
-from planners.heightmap import Sweep
+from tabletop.heightmap import Sweep
 
 __all__ = ["SweepGeometry", "ToolSegment", "down_pose", "blade_yaw", "line_poses", "SEGMENTS"]
 

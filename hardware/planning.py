@@ -14,7 +14,7 @@ from hardware.kinematics import ArmSetup
 from hardware.path import SweepGeometry, blade_yaw, cartesian_segments, down_pose
 from hardware.timing import TimingLimits, Trajectory, concatenate, parameterize_segment
 from hardware.validate import Envelope, SweepSpec, validate_trajectory
-from planners.heightmap import Grid, Sweep
+from tabletop.heightmap import Grid, Sweep
 
 __all__ = ["SweepMotionPlanner", "PlannedSweep"]
 

@@ -3,7 +3,7 @@ and panda-python (vendor packages imported only when an adapter is constructed).
 
 Every adapter shares the fault discipline of :class:`RobotBase`: a connection loss, robot error or
 reflex during :meth:`execute` is logged, locks the adapter and raises
-:class:`~hardware.errors.RobotFault` (a :class:`~sandsim.world.WorldError`, so the episode stops and
+:class:`~hardware.errors.RobotFault` (a :class:`~tabletop.errors.WorldError`, so the episode stops and
 keeps its metrics). A locked adapter refuses every motion until :meth:`recover` is called by a
 person or a script on purpose; nothing is retried automatically.
 """

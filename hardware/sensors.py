@@ -1,5 +1,5 @@
 """Height-map sources for the hardware backend: a depth camera (Intel RealSense, or a fake one that
-renders a world) fused through :class:`sandsim.sensing.HeightMapFuser` — the same code path as the
+renders a world) fused through :class:`tabletop.sensing.HeightMapFuser` — the same code path as the
 simulator's virtual camera — and a replay source for recorded files.
 
 Camera conventions: depth images in metres along the optical axis (OpenCV camera frame: z forward,
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from hardware.robots import HardwareUnavailable
-from planners.heightmap import Grid, HeightMap
-from sandsim.sensing import HeightMapFuser, depth_to_points, transform_points
+from tabletop.heightmap import Grid, HeightMap
+from tabletop.sensing import HeightMapFuser, depth_to_points, transform_points
 
 __all__ = ["DepthHeightMapSource", "FakeDepthCamera", "RealSenseCamera", "ReplaySource", "render_depth"]
 

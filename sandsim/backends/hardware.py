@@ -156,7 +156,7 @@ class HardwareWorld(World):
     def _make_sensor(self, sensor, grid, camera, fusion, replay_path, replay_frame, seed):
         from hardware.kinematics import pose_matrix
         from hardware.sensors import DepthHeightMapSource, FakeDepthCamera, RealSenseCamera, ReplaySource
-        from sandsim.sensing import pinhole_intrinsics
+        from tabletop.sensing import pinhole_intrinsics
 
         if sensor == "sim":
             return _SceneObserver(self.scene)
@@ -316,7 +316,7 @@ class HardwareWorld(World):
 
 class _SceneObserver:
     """``backend.sensor=sim``: the simulator's own virtual depth camera (its point cloud goes through
-    :mod:`sandsim.sensing`, the code path real clouds take)."""
+    :mod:`tabletop.sensing`, the code path real clouds take)."""
 
     def __init__(self, scene):
         self.scene = scene

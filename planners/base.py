@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, HeightMap, Sweep
+from tabletop.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, HeightMap, Sweep
 
 __all__ = ["Planner", "TargetReached", "PlannerError", "NoReachableSweep", "LENGTH_TOL_M"]
 

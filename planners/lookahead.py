@@ -43,11 +43,11 @@ from collections import deque
 import numpy as np
 
 from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner
-from planners.heightmap import HeightMap, Sweep
 from planners.metrics import emd_mm
 from planners.ot import transport_plan
 from planners.ours import OursPlanner, score_sweeps
 from planners.sweep_model import DEFAULT_GRID, WEDGE_GRID, SweepModel, SweepModelParams
+from tabletop.heightmap import HeightMap, Sweep
 
 __all__ = ["LookaheadPlanner"]
 

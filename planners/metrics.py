@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.heightmap import HeightMap
 from planners.ot import emd_m
+from tabletop.heightmap import HeightMap
 
 __all__ = ["emd_mm", "iou", "grade_errors", "metric_solver", "DEFAULT_IOU_THRESHOLD_M",
            "DEFAULT_GRADE_TOLERANCE_M", "METRIC_EXACT_MAX_CELLS"]

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.heightmap import HeightMap, Sweep
+from tabletop.heightmap import HeightMap, Sweep
 
 __all__ = ["predicted_ends_m", "push", "grade_with_rest"]
 

@@ -51,7 +51,7 @@ from itertools import product
 
 import numpy as np
 
-from planners.heightmap import HeightMap, Sweep, keep_blade_inside
+from tabletop.heightmap import HeightMap, Sweep, keep_blade_inside
 
 __all__ = ["SweepModelParams", "SweepModel", "relax", "DEFAULT_GRID", "WEDGE_GRID", "DEFAULT_PRIOR"]
 

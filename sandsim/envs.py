@@ -64,9 +64,9 @@ from gymnasium.error import ResetNeeded
 from omegaconf import DictConfig, OmegaConf
 
 from planners.base import Planner
-from planners.heightmap import Grid, HeightMap, Sweep
 from sandsim.episode import ConfigError, Episode, available, build, episode_rngs, measure, start_episode
 from sandsim.world import WorldError
+from tabletop.heightmap import Grid, HeightMap, Sweep
 
 __all__ = ["ENV_ID", "ShapingEnv", "PlannerPolicy", "PlannedAction", "compose_config", "action_to_sweep", "sweep_to_action",
            "REWARDS", "ENV_BACKENDS"]

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planners.heightmap import Grid, HeightMap
 from sandsim import shapes
+from tabletop.heightmap import Grid, HeightMap
 
 __all__ = ["InitialDistribution", "INIT_NAMES", "DEFAULT_SWEEPS"]
 

@@ -19,9 +19,9 @@ from __future__ import annotations
 import math
 import os
 
-from planners.heightmap import Grid
 from planners.metrics import metric_solver
 from planners.ot import ot_memory_bytes
+from tabletop.heightmap import Grid
 
 __all__ = ["MAX_GRID_CELLS", "MEMORY_ENV", "available_memory_bytes", "check_grid_size", "check_memory"]
 

@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from planners.heightmap import Grid, HeightMap
+from tabletop.heightmap import Grid, HeightMap
 
 Profile = Callable[[np.ndarray, np.ndarray], np.ndarray]
 

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from planners.heightmap import HeightMap
 from sandsim import font, shapes
+from tabletop.heightmap import HeightMap
 
 __all__ = ["Task", "Gather", "Separate", "Letter", "Image", "Level", "mask_profile", "nominal_centres"]
 

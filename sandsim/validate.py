@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planners.heightmap import Grid, Sweep
+from tabletop.heightmap import Grid, Sweep
 
 __all__ = ["Check", "lifted_cylinder_pile", "pile_checks", "free_fall_check", "column_collapse",
            "collapse_checks", "sweep_checks", "main"]

@@ -36,6 +36,7 @@ plugins:
           options:
             extensions:
               - docs/griffe_roles.py:SphinxRoles
+            preload_modules: [tabletop]   # planners re-exports its height map and sweep (api/planners.md)
             docstring_style: google
             show_source: false
             show_root_heading: true

@@ -44,7 +44,7 @@ camera:                      # depth camera: pinhole model + extrinsics (T_table
   noise_m: 0.001             # fake camera only: depth noise
   fps: 30                    # realsense only
   serial: null               # realsense only: pick a device
-fusion:                      # sandsim.sensing.HeightMapFuser
+fusion:                      # tabletop.sensing.HeightMapFuser
   z_min_m: -0.01
   z_max_m: 0.5
   outlier_m: 0.03

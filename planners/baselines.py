@@ -25,7 +25,7 @@ class MaxOTPlanner(Planner):
     def __init__(self, solver: str = "auto", **kw):
         super().__init__(**kw)
         self.solver = solver
-        check_solver(solver)
+        check_solver(solver, solver_key="planner.solver")
 
     def ot_problems(self) -> list[tuple[str, str]]:
         return [(self.solver, "full")]

@@ -84,12 +84,13 @@ class TransportPlan:
         return out
 
 
-def check_solver(solver: str, mode: str = "full") -> None:
-    """Raise ``ValueError`` naming the valid choices for an unknown solver or mode."""
+def check_solver(solver: str, mode: str = "full", solver_key: str = "solver", mode_key: str = "mode") -> None:
+    """Raise ``ValueError`` naming the setting (``solver_key``, ``mode_key``: e.g. the config keys
+    ``planner.solver``, ``planner.ot_mode``) and the valid choices for an unknown solver or mode."""
     if solver not in CHOICES:
-        raise ValueError(f"unknown OT solver {solver!r}; valid: {', '.join(CHOICES)}")
+        raise ValueError(f"unknown OT solver {solver_key}={solver!r}; valid: {', '.join(CHOICES)}")
     if mode not in MODES:
-        raise ValueError(f"unknown OT mode {mode!r}; valid: {', '.join(MODES)}")
+        raise ValueError(f"unknown OT mode {mode_key}={mode!r}; valid: {', '.join(MODES)}")
 
 
 def _check_pair(source: HeightMap, target: HeightMap) -> None:

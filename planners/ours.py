@@ -186,7 +186,7 @@ class OursPlanner(Planner):
         self.delta_min_m = None if delta_min_m is None else float(delta_min_m)
         self.solver = solver
         self.ot_mode = ot_mode
-        check_solver(solver, ot_mode)
+        check_solver(solver, ot_mode, solver_key="planner.solver", mode_key="planner.ot_mode")
         try:
             backs = np.unique(np.asarray([float(b) for b in back_offsets_m], dtype=float))
         except (TypeError, ValueError):

@@ -7,6 +7,8 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
+from sandsim.cli_checks import CONF_DIR
+
 
 def remove_unused_run_dir(out_dir, job_name: str) -> bool:
     """After a configuration error: remove the run folder Hydra made for this run when it holds
@@ -35,29 +37,51 @@ def remove_unused_run_dir(out_dir, job_name: str) -> bool:
     return True
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="config")
-def main(cfg: DictConfig) -> None:
-    from hydra.core.hydra_config import HydraConfig
-    from hydra.types import RunMode
-
+def run_command(cfg: DictConfig, output_dir, job_name: str = "__main__", multirun: bool = False) -> None:
+    """The job of ``python -m sandsim`` in the run folder ``output_dir`` Hydra made for it (no Hydra
+    state is read here): runs the episode; a configuration error prints one line ``sandsim: error:``,
+    removes the folder when it holds only Hydra's own files (not in a multirun) and exits with status
+    2; a world error exits with status 3."""
     from sandsim.episode import ConfigError
     from sandsim.orchestration import run_job
     from sandsim.world import WorldError
 
-    hc = HydraConfig.get()
     try:
-        run_job(cfg, hc.runtime.output_dir, multirun=hc.mode == RunMode.MULTIRUN)
+        run_job(cfg, output_dir, multirun=multirun)
     except ConfigError as exc:
-        print(f"sandsim: error: {exc}", file=sys.stderr)
-        if hc.mode != RunMode.MULTIRUN:
-            remove_unused_run_dir(hc.runtime.output_dir, hc.job.name)
+        print("sandsim: error: " + " ".join(str(exc).splitlines()), file=sys.stderr)  # one line
+        if not multirun:
+            remove_unused_run_dir(output_dir, job_name)
         sys.exit(2)
     except WorldError:
         sys.exit(3)
 
 
-if __name__ == "__main__":
+# an absolute path: a relative one resolves against this module's package when main() is called from
+# another module (``from sandsim.__main__ import cli``), where Hydra finds no config
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
+def main(cfg: DictConfig) -> None:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    hc = HydraConfig.get()
+    run_command(cfg, hc.runtime.output_dir, hc.job.name, multirun=hc.mode == RunMode.MULTIRUN)
+
+
+def cli(argv: list[str] | None = None) -> None:
+    """The command line ``python -m sandsim ARGS``: ``cli(ARGS)`` checks ``argv`` (default
+    ``sys.argv[1:]``) and runs Hydra's app on it in this process; it ends, as the command does, with
+    :class:`SystemExit` on an error (status 2: a configuration error, one ``sandsim: error:`` line)."""
     from sandsim.cli_checks import check_or_exit
 
-    check_or_exit(sys.argv[1:])
-    main()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    check_or_exit(argv)
+    saved, sys.argv = sys.argv, [sys.argv[0] if sys.argv else "sandsim", *argv]
+    try:  # Hydra's app reads its command line from sys.argv
+        main()
+    finally:
+        sys.argv = saved
+
+
+if __name__ == "__main__":
+    cli()

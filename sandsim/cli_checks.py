@@ -4,20 +4,56 @@ Hydra answers a mistyped key (``planner.alpha=1``) with "Key 'alpha' is not in s
 group option (``+task=nosuch``) with a dozen lines of search path, and both with exit status 1.
 This check composes the command line first and, when that fails, prints one line
 ``sandsim: error: ...`` naming the setting (and the valid keys or options there) and exits with
-status 2, the status of every other configuration error, before anything is written.
+status 2, the status of every other configuration error, before anything is written. A number that is
+not finite (``nan``, ``inf``, ``-inf``, ``1e400``) in any override, sweeps included, is refused the
+same way (:func:`non_finite`; :func:`sandsim.episode.build` refuses one from a config file).
 """
 
 from __future__ import annotations
 
+import math
 import re
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from omegaconf import DictConfig
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 
-__all__ = ["config_error_message", "check_or_exit"]
+__all__ = ["config_error_message", "compose_command_line", "check_or_exit", "non_finite", "FINITE"]
 
-_SWEEP = re.compile(r"[,\[\]]|range\(|choice\(|glob\(|interval\(")
+#: what a setting that is not a finite number is told
+FINITE = "must be a finite number (nan, inf and -inf are not allowed)"
+
+
+def non_finite(value, key: str) -> str | None:
+    """The first number in ``value`` (a setting: a number, or lists and dicts of them) that is not
+    finite, as one line naming its dotted ``key`` (``workspace.size_m[1]=inf must be ...``), else
+    ``None``. Strings, booleans and integers are left to the settings' own checks."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"{key}={value} {FINITE}"
+    if isinstance(value, dict):
+        items = ((f"{key}.{k}" if key else str(k), v) for k, v in value.items())
+    elif isinstance(value, (list, tuple)):
+        items = ((f"{key}[{i}]", v) for i, v in enumerate(value))
+    else:
+        return None
+    return next((msg for k, v in items if (msg := non_finite(v, k)) is not None), None)
+
+
+def _sweep_values(value) -> list:
+    """The values a parsed override stands for (a sweep's choices, a range's or interval's ends)."""
+    from hydra.core.override_parser.types import ChoiceSweep, IntervalSweep, RangeSweep
+
+    if isinstance(value, ChoiceSweep):
+        return list(value.list)
+    if isinstance(value, RangeSweep):
+        return [value.start, value.stop, value.step]
+    if isinstance(value, IntervalSweep):
+        return [value.start, value.end]
+    return [value]
 
 
 def _overrides(argv: list[str]) -> list[str]:
@@ -40,23 +76,83 @@ def _chain_text(exc: BaseException) -> str:
 
 def config_error_message(argv: list[str]) -> str | None:
     """One line naming what Hydra could not compose in ``argv`` (a mistyped key, a missing group
-    option, a group override without ``+``, an unparsable override), or ``None`` if it composes."""
+    option, a group override without ``+``, an unparsable override, a number that is not finite), or
+    ``None`` if it composes."""
+    return compose_command_line(argv)[1]
+
+
+def compose_command_line(argv: list[str]) -> tuple[DictConfig | None, str | None]:
+    """``(config, None)`` with the config of the run ``argv`` composes to (without ``hydra``, as the
+    job gets it); ``(None, message)`` with one line naming what is wrong (see
+    :func:`config_error_message`); ``(None, None)`` for a multirun that composes (a config per job)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     overrides = _overrides(argv)
+    parsed = []
+    parser = OverridesParser.create()
     for a in overrides:
         try:
-            OverridesParser.create().parse_overrides([a])
+            [ov] = parser.parse_overrides([a])
         except Exception as exc:  # noqa: BLE001 - Hydra's grammar error, in one line
             first = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), "")
-            return f"{a}: not a valid override ({first}; see Hydra's override grammar)"
-    if not overrides or any(_SWEEP.search(a.split("=", 1)[1]) for a in overrides):
-        return None  # sweeps and list values: leave them to Hydra
+            return None, f"{a}: not a valid override ({first}; see Hydra's override grammar)"
+        parsed.append(ov)
+        if not ov.is_delete():
+            for v in _sweep_values(ov.value()):
+                msg = non_finite(v, ov.key_or_group)
+                if msg:
+                    return None, f"{a}: {msg}" if ov.is_sweep_override() else msg
+    multirun = any(a in ("-m", "--multirun") for a in argv) or "hydra.mode=MULTIRUN" in argv
+    for ov in parsed:
+        if ov.is_sweep_override() and not multirun:
+            key = ov.get_key_element()
+            return None, (f"{ov.input_line} is a sweep, one job per value: add -m (--multirun) to run them; "
+                          f"for a list write {key}=[...], for a string quote it: {key}='...'")
+    if multirun:
+        # every option of a swept group must exist, and the first job must compose
+        msg = _missing_swept_option(parsed)
+        if msg:
+            return None, msg
+        overrides = _first_job(parsed)
+        if overrides is None:
+            return None, None
     try:
-        _compose(overrides)
+        cfg = _compose(overrides)
     except Exception as exc:  # noqa: BLE001 - any composition error is answered in one line
-        return _explain(overrides, exc)
+        return None, _explain(overrides, exc)
+    return (None, None) if multirun else (cfg, None)
+
+
+def _missing_swept_option(parsed) -> str | None:
+    """``planner=ours,nosuch``: the option of a swept config group that has no file."""
+    for ov in parsed:
+        group = ov.key_or_group
+        if ov.is_sweep_override() and ov.package is None and (CONF_DIR / group).is_dir():
+            try:
+                options = list(ov.sweep_string_iterator())
+            except Exception:  # noqa: BLE001 - a glob or an interval: Hydra expands it
+                continue
+            for option in options:
+                if not (CONF_DIR / group / f"{option}.yaml").is_file():
+                    return (f"{ov.input_line}: '{group}' has no option '{option}'. Available options in "
+                            f"'{group}': {', '.join(sorted(_group_options(group)))}")
     return None
+
+
+def _first_job(parsed) -> list[str] | None:
+    """The overrides of a multirun's first job (each sweep at its first value), or ``None`` when a
+    sweep cannot be expanded here."""
+    out = []
+    for ov in parsed:
+        if not ov.is_sweep_override():
+            out.append(ov.input_line)
+            continue
+        try:
+            first = next(iter(ov.sweep_string_iterator()))
+        except Exception:  # noqa: BLE001 - a glob, an interval, an empty sweep: Hydra expands it
+            return None
+        out.append(f"{ov.get_key_element()}={first}")
+    return out
 
 
 def _explain(overrides: list[str], exc: Exception) -> str:
@@ -65,7 +161,11 @@ def _explain(overrides: list[str], exc: Exception) -> str:
     text = _chain_text(exc)
     m = re.search(r"Could not override '([^']+)'", text)
     if m and "not in struct" in text:
-        msg = _unknown_key(overrides, m.group(1))
+        key = m.group(1)
+        deeper = re.search(r"full_key: (\S+)", text)  # workspace={a:1}: the unknown key is workspace.a
+        if deeper and deeper.group(1).startswith(f"{key}."):
+            key = deeper.group(1)
+        msg = _unknown_key(overrides, key, m.group(1))
         if msg:
             return msg
     if isinstance(exc, MissingConfigException):
@@ -74,37 +174,73 @@ def _explain(overrides: list[str], exc: Exception) -> str:
             if f"Could not find '{group}/{option}'" in text:
                 options = sorted(exc.options or _group_options(group))
                 return f"{a}: '{group}' has no option '{option}'. Available options in '{group}': {', '.join(options)}"
+        m = re.search(r"Could not (?:find|load) '([\w/]+)/([^'/]+)'", text)  # one of a list: planner=[a]
+        given = next((a for a in overrides if _key(a) == m.group(1)), None) if m else None
+        if given:
+            group, option = m.groups()
+            return (f"{given}: '{group}' has no option '{option}'. Available options in '{group}': "
+                    f"{', '.join(sorted(_group_options(group)))}")
     m = re.search(r"Could not override '([^']+)'\. No match in the defaults list", text)
     if m:
         key = m.group(1)
         given = next((a for a in overrides if a.split("=", 1)[0] == key), key)
         return f"{given}: '{key}' is not in the default config; add it with +{given}"
+    m = re.search(r"Error merging override (\S+?)=.*Cannot merge (\w+) with (\w+)", text, re.S)
+    if m:  # workspace.size_m={x:1}: a group of settings where a list belongs, or the reverse
+        kinds = {"DictConfig": "a group of settings {...}", "ListConfig": "a list [...]"}
+        given = next((a for a in overrides if _key(a) == m.group(1)), m.group(1))
+        return (f"{given}: {m.group(1)} holds {kinds.get(m.group(3), m.group(3))}, which "
+                f"{kinds.get(m.group(2), m.group(2))} cannot replace")
+    if "Config group override must be a string" in text:  # task=1, planner={}: not an option's name
+        for a in overrides:
+            group, value = _key(a), a.partition("=")[2]
+            if (CONF_DIR / group).is_dir() and not re.fullmatch(r"[A-Za-z_][\w.-]*", value):
+                return (f"{a}: '{group}' is a config group: choose one of its options by name "
+                        f"({', '.join(sorted(_group_options(group)))}), or set one of its keys as {group}.<key>=...")
     lines = [ln.strip() for ln in text.splitlines() if ln.strip() and "HYDRA_FULL_ERROR" not in ln]
     return "the command line does not compose: " + " ".join(lines)
 
 
-def _unknown_key(overrides: list[str], key: str) -> str | None:
+def _unknown_key(overrides: list[str], key: str, given: str | None = None) -> str | None:
+    """The message for ``key`` not being in the config (``given``: the key of the override that set it)."""
     parent, _, leaf = key.rpartition(".")
-    from omegaconf import OmegaConf
+    from omegaconf import DictConfig, OmegaConf
 
-    base = [a for a in overrides if not a.startswith(f"{key}=")]
+    # the group choices alone, and what sets the parent itself (any other setting may be unknown too)
+    names = parent.split(".") if parent else []
+    above = {".".join(names[:i]) for i in range(1, len(names) + 1)} - {given}
+    base = [a for a in overrides if (CONF_DIR / _key(a)).is_dir() or _key(a) in above]
     try:
         cfg = _compose(base)
         node = OmegaConf.select(cfg, parent) if parent else cfg
-        valid = sorted(k for k in node.keys() if not str(k).startswith("_")) if node is not None else []
     except Exception:  # noqa: BLE001
         return None
+    valid = sorted(str(k) for k in node.keys() if not str(k).startswith("_")) if isinstance(node, DictConfig) else []
+    root = key.split(".", 1)[0]
+    if node is not None and not isinstance(node, DictConfig):  # rerun=1 rerun.enabled=false
+        return (f"unknown setting '{key}': {parent}={node!r} is a single value here, not a group of settings "
+                f"(leave out {parent}=... to set {key})")
+    if node is None and (CONF_DIR / root).is_dir():
+        return (f"unknown setting '{key}': no {root} is chosen, so there is no '{parent}' to set; choose one with "
+                f"+{root}=<name> ({', '.join(sorted(_group_options(root)))})")
     where = f"'{parent}'" if parent else "the root config"
     return (f"unknown setting '{key}': {where} has no key '{leaf}'. Valid keys there: {', '.join(map(str, valid))}. "
             f"(To add a new key on purpose, write +{key}=...)")
+
+
+def _key(override: str) -> str:
+    return override.lstrip("+~").split("=", 1)[0]
 
 
 def _group_options(group: str) -> list[str]:
     return [p.stem for p in (CONF_DIR / group).glob("*.yaml")]
 
 
-def check_or_exit(argv: list[str]) -> None:
-    msg = config_error_message(argv)
+def check_or_exit(argv: list[str]) -> DictConfig | None:
+    """Exit with status 2 and one line ``sandsim: error: ...`` when ``argv`` does not compose;
+    else return the config of its run (``None`` for a multirun), as :func:`compose_command_line`."""
+    cfg, msg = compose_command_line(argv)
     if msg:
-        print(f"sandsim: error: {msg}", file=sys.stderr)
+        print("sandsim: error: " + " ".join(msg.splitlines()), file=sys.stderr)  # one line
         sys.exit(2)
+    return cfg

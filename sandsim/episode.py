@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from planners.base import Planner, PlannerError, TargetReached
 from planners.heightmap import Grid, HeightMap, Sweep
@@ -36,7 +36,7 @@ from sandsim.limits import check_grid_size, check_memory
 from sandsim.tasks import Task
 from sandsim.world import World, WorldError
 
-__all__ = ["Episode", "EpisodeCallback", "build", "run", "ConfigError", "METRICS_HEADER", "episode_rngs",
+__all__ = ["Episode", "EpisodeCallback", "build", "check_config", "run", "ConfigError", "METRICS_HEADER", "episode_rngs",
            "start_episode", "measure"]
 
 log = logging.getLogger("sandsim")
@@ -80,6 +80,9 @@ class Episode:
 def _instantiate(node, what: str, **kwargs):
     from hydra.utils import instantiate
 
+    if isinstance(node, DictConfig):  # a node built on its own (sandsim.envs.PlannerPolicy) is checked too
+        _check_settings(node, what)
+        _check_types(node, what)
     try:
         return instantiate(node, **kwargs)
     except Exception as exc:  # Hydra wraps constructor errors in InstantiationException
@@ -87,10 +90,31 @@ def _instantiate(node, what: str, **kwargs):
         while cause.__cause__ is not None and type(cause).__module__.startswith(("hydra.", "omegaconf.")):
             cause = cause.__cause__
         if isinstance(cause, TypeError) and "unexpected keyword argument" in str(cause):
-            raise ConfigError(f"{what}: {cause}; valid settings: {', '.join(_parameters(node))}") from None
+            raise ConfigError(_not_a_setting(what, cause, _parameters(node))) from None
         if isinstance(cause, (ValueError, TypeError, FileNotFoundError)):
             raise ConfigError(f"{what}: {cause}") from None
+        if isinstance(cause, (ImportError, AttributeError)) and "Error locating target" in str(exc):
+            while (cause.__cause__ or cause.__context__) is not None:  # the import's own error
+                cause = cause.__cause__ or cause.__context__
+            raise ConfigError(f"{what}._target_={node.get('_target_')!r} cannot be imported: it must name a class "
+                              f"importable here ({type(cause).__name__}: {cause})") from None
         raise
+
+
+def _not_a_setting(what: str, exc: TypeError, valid: list[str]) -> str:
+    """The message for a constructor's "unexpected keyword argument" (a key added with ``+``)."""
+    import re
+
+    m = re.search(r"unexpected keyword argument '(\w+)'", str(exc))
+    key = f"{what}.{m.group(1)}" if m else what
+    return f"{key} is not a setting of {what} ({exc}); valid settings: {', '.join(valid)}"
+
+
+def _built(obj, kind: type, what: str):
+    """``obj`` when it is a ``kind``; else a :class:`ConfigError` naming the ``_target_`` that built it."""
+    if not isinstance(obj, kind):
+        raise ConfigError(f"{what}._target_ must build a {kind.__module__}.{kind.__name__}, got {type(obj).__name__}")
+    return obj
 
 
 def _parameters(node) -> list[str]:
@@ -111,27 +135,44 @@ def _parameters(node) -> list[str]:
     return sorted(names)
 
 
-def build(cfg: DictConfig) -> Episode:
-    """Validate ``cfg`` and build the episode's objects (no file is written here)."""
+def check_config(cfg: DictConfig) -> None:
+    """The checks of :func:`build` that need no object built: a task and every group chosen, every
+    setting resolvable and, where it is a number, finite (nan, inf and -inf are refused in every
+    group), groups of settings where groups belong, and the settings of ``task``, ``planner``,
+    ``init``, ``backend`` and ``callbacks`` of the types their constructors declare (a number, an
+    integer, true or false). Raises :class:`ConfigError` naming the setting."""
     if "task" not in cfg or cfg.task is None:
         raise ConfigError(no_task_message())
     for key in ("planner", "init", "backend"):
         if key not in cfg or cfg[key] is None:
             raise ConfigError(f"the config has no '{key}' group; choose one with {key}=<name>")
+    _check_settings(cfg)
+    for key in ("task", "planner", "init", "backend", "workspace", "metrics", "callbacks"):
+        if cfg.get(key) is not None and not isinstance(cfg[key], DictConfig):
+            raise ConfigError(f"{key}={cfg[key]!r} must be a group of settings ({key}.<key>=...), not a single value")
+    for key in ("task", "planner", "backend"):
+        _check_types(cfg[key], key)
+    _check_types(cfg.init, "init", InitialDistribution)
+    for key, node in (cfg.get("callbacks") or {}).items():
+        if isinstance(node, DictConfig):
+            _check_types(node, f"callbacks.{key}")
+
+
+def build(cfg: DictConfig) -> Episode:
+    """Validate ``cfg`` (:func:`check_config` first) and build the episode's objects (no file is
+    written here)."""
+    check_config(cfg)
     ws = cfg.workspace
     size = _numbers(ws.size_m, "workspace.size_m")
     origin = _numbers(ws.get("origin_m", (0.0, 0.0)), "workspace.origin_m")
     resolution = _number(ws.resolution_m, "workspace.resolution_m")
-    try:  # e.g. workspace.resolution_m=1e-6: refused before any array exists
-        check_grid_size(size, resolution)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+    _check_workspace(size, resolution, origin)
     try:
         grid = Grid.for_workspace(size, resolution, origin)
     except ValueError as exc:
         raise ConfigError(f"workspace: {exc}") from None
     seed = cfg.get("seed", 0)
-    if not isinstance(seed, int) or seed < 0:
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"seed={seed!r} must be a non-negative integer")
     volume = _number(cfg.volume_m3, "volume_m3")
     if not volume > 0 or not np.isfinite(volume):
@@ -141,17 +182,18 @@ def build(cfg: DictConfig) -> Episode:
     init_cfg.pop("_target_", None)
     try:
         init = InitialDistribution(**init_cfg, seed=seed, workspace_m=(x0, x1, y0, y1))
-    except (TypeError, ValueError) as exc:
+    except TypeError as exc:
+        valid = sorted(f for f in InitialDistribution.__dataclass_fields__ if f not in ("seed", "workspace_m"))
+        raise ConfigError(_not_a_setting("init", exc, valid)) from None
+    except ValueError as exc:
         raise ConfigError(f"init: {exc}") from None
-    task = _instantiate(cfg.task, "task")
+    task = _built(_instantiate(cfg.task, "task"), Task, "task")
     try:  # a target that cannot be drawn (disks that do not fit) is a configuration error too
         if hasattr(task, "check"):
             task.check(grid, target_rng(seed))
     except ValueError as exc:
         raise ConfigError(f"task: {exc}") from None
-    planner = _instantiate(cfg.planner, "planner")
-    if not isinstance(planner, Planner):
-        raise ConfigError(f"planner._target_ must build a planners.Planner, got {type(planner).__name__}")
+    planner = _built(_instantiate(cfg.planner, "planner"), Planner, "planner")
     planner.grading = bool(getattr(task, "grades", False))  # the task holds the blade at its surface
     planner.blade_for = task.blade_height_m if planner.grading else None
     try:  # a map too large for the memory its transport problems need (sandsim.limits)
@@ -161,7 +203,7 @@ def build(cfg: DictConfig) -> Episode:
     sweeps = cfg.get("sweeps")
     if sweeps is None:
         sweeps = default_budget(getattr(task, "default_sweeps", None) or init.default_sweeps, grid)
-    if not isinstance(sweeps, int) or sweeps < 0:
+    if isinstance(sweeps, bool) or not isinstance(sweeps, int) or sweeps < 0:
         raise ConfigError(f"sweeps={sweeps!r} must be a non-negative integer number of sweeps")
     threshold = _number(cfg.get("metrics", {}).get("iou_threshold_m", DEFAULT_IOU_THRESHOLD_M),
                         "metrics.iou_threshold_m")
@@ -174,15 +216,25 @@ def build(cfg: DictConfig) -> Episode:
     factory = _instantiate(cfg.backend, "backend", _partial_=True)
     try:
         world = factory(grid=grid, volume_m3=volume)
-    except (TypeError, ValueError, FileNotFoundError) as exc:
+    except TypeError as exc:
+        if any(f"argument '{k}'" in str(exc) for k in cfg.backend if not str(k).startswith("_")):
+            raise ConfigError(_not_a_setting("backend", exc, _parameters(cfg.backend))) from None
         raise ConfigError(f"backend: {exc}") from None
+    except (ValueError, FileNotFoundError) as exc:
+        raise ConfigError(f"backend: {exc}") from None
+    _built(world, World, "backend")
     try:  # e.g. volume_m3=1e9: more material than the world holds
         if hasattr(world, "check_initial"):
             world.check_initial(init)
     except ValueError as exc:
         world.close()
         raise ConfigError(f"backend: {exc}") from None
-    callbacks = [_instantiate(c, f"callbacks.{k}") for k, c in (cfg.get("callbacks") or {}).items() if c]
+    try:
+        callbacks = [_built(_instantiate(c, f"callbacks.{k}"), EpisodeCallback, f"callbacks.{k}")
+                     for k, c in (cfg.get("callbacks") or {}).items() if c]
+    except ConfigError:
+        world.close()
+        raise
     meta = {
         "task": getattr(task, "name", "task"),
         "planner": planner.name,
@@ -211,19 +263,131 @@ def default_budget(paper_sweeps: int, grid) -> int:
     return max(1, int(round(paper_sweeps * area_m2 / PAPER_AREA_M2))) if paper_sweeps else int(paper_sweeps)
 
 
-def _number(value, key: str) -> float:
-    """``value`` as a float, or a :class:`ConfigError` naming ``key``."""
+def _check_settings(cfg: DictConfig, key: str = "") -> None:
+    """Refuse a setting anywhere in ``cfg`` (the config at ``key``: every group, nested nodes and
+    lists included) that does not resolve (``${nosuch}``) or is a number that is not finite (nan,
+    inf, -inf), naming its key."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    from sandsim.cli_checks import non_finite
+
     try:
-        return float(value)
+        settings = OmegaConf.to_container(cfg, resolve=True)
+    except OmegaConfBaseException as exc:
+        where = getattr(exc, "full_key", None) or key or "the config"
+        reason = (getattr(exc, "msg", None) or str(exc)).strip().splitlines()[0]
+        raise ConfigError(f"{where}: {reason}") from None
+    msg = non_finite(settings, key)
+    if msg:
+        raise ConfigError(msg)
+
+
+def _check_types(node: DictConfig, what: str, klass: type | None = None) -> None:
+    """Refuse a setting of ``node`` whose value is not of the type the constructor of ``klass`` (by
+    default the node's ``_target_``) declares for it, where that is a number, an integer or a bool
+    (optionally null); other settings are left to the constructor."""
+    if klass is None:
+        import importlib
+
+        module, _, name = str(node.get("_target_")).rpartition(".")
+        try:
+            klass = getattr(importlib.import_module(module), name)
+        except Exception:  # noqa: BLE001 - an unknown _target_ is reported when it is instantiated
+            return
+        if not isinstance(klass, type):
+            return
+    declared = _declared_types(klass)
+    for key in node:
+        kinds = declared.get(key)
+        if kinds is None or str(key).startswith("_"):
+            continue
+        value = node[key]
+        if not _is_kind(value, kinds):
+            shown = OmegaConf.to_container(value) if isinstance(value, (DictConfig, ListConfig)) else value
+            allowed = " or ".join([{bool: "true or false", int: "an integer", float: "a number"}[k]
+                                   for k in (float, int, bool) if k in kinds and not (k is int and float in kinds)]
+                                  + (["null"] if type(None) in kinds else []))
+            raise ConfigError(f"{what}.{key}={shown!r} must be {allowed}")
+
+
+#: the declared types :func:`_check_types` checks; any other annotation is left to the constructor
+_SIMPLE_KINDS = {float, int, bool, type(None)}
+
+
+def _declared_types(klass: type) -> dict[str, set]:
+    """``{parameter: {float, int, bool, NoneType} subset}`` of the constructor parameters (over the
+    class's MRO) annotated with numbers or bools only (``float``, ``int | None``, ``bool``)."""
+    import inspect
+    import types
+    import typing
+
+    out: dict[str, set] = {}
+    for k in inspect.getmro(klass):
+        init = vars(k).get("__init__")
+        if init is None:
+            continue
+        try:
+            hints = typing.get_type_hints(init)
+        except Exception:  # noqa: BLE001 - an annotation that does not resolve here: no check
+            continue
+        for name, hint in hints.items():
+            union = typing.get_origin(hint) in (typing.Union, types.UnionType)
+            kinds = set(typing.get_args(hint)) if union else {hint}
+            if name not in out and name != "return" and kinds <= _SIMPLE_KINDS and kinds - {type(None)}:
+                out[name] = kinds
+    return out
+
+
+def _is_kind(value, kinds: set) -> bool:
+    if value is None or isinstance(value, bool):
+        return type(value) in kinds
+    if isinstance(value, int):
+        return int in kinds or float in kinds
+    return isinstance(value, float) and float in kinds
+
+
+def _check_workspace(size: tuple[float, ...], resolution: float, origin: tuple[float, ...]) -> None:
+    """The workspace's settings, in their own keys (:meth:`Grid.for_workspace` checks them too)."""
+    text = "[" + ", ".join(f"{v:g}" for v in size) + "]"
+    if len(size) != 2 or not min(size) > 0:
+        raise ConfigError(f"workspace.size_m={text} must be two positive lengths in metres, e.g. [0.5, 0.5]")
+    if not resolution > 0:
+        raise ConfigError(f"workspace.resolution_m={resolution:g} must be a positive cell size in metres")
+    if len(origin) != 2:
+        raise ConfigError(f"workspace.origin_m={list(origin)} must be two coordinates in metres, e.g. [0.0, 0.0]")
+    try:  # e.g. workspace.resolution_m=1e-6: refused before any array exists
+        check_grid_size(size, resolution)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    cells = np.asarray(size) / resolution
+    if np.any(np.abs(cells - np.round(cells)) > 1e-6):
+        raise ConfigError(f"workspace.size_m={text} is not a whole number of workspace.resolution_m={resolution:g} "
+                          "m cells: choose a size that is a multiple of the resolution")
+
+
+def _number(value, key: str) -> float:
+    """``value`` as a finite float, or a :class:`ConfigError` naming ``key``."""
+    from sandsim.cli_checks import FINITE
+
+    try:
+        number = float(value)
     except (TypeError, ValueError):
         raise ConfigError(f"{key}={value!r} is not a number") from None
+    if not np.isfinite(number):
+        raise ConfigError(f"{key}={value!r} {FINITE}")
+    return number
 
 
 def _numbers(values, key: str) -> tuple[float, ...]:
     try:
-        return tuple(float(v) for v in values)
+        if not isinstance(values, (list, tuple, ListConfig)):
+            raise TypeError(values)
+        numbers = tuple(float(v) for v in values)
     except (TypeError, ValueError):
         raise ConfigError(f"{key}={values!r} must be a list of numbers, e.g. [0.5, 0.5]") from None
+    if not all(np.isfinite(numbers)):
+        raise ConfigError(f"{key}={values!r} must be a list of finite numbers, e.g. [0.5, 0.5]")
+    return numbers
 
 
 def target_rng(seed: int) -> np.random.Generator:

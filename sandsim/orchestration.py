@@ -131,8 +131,15 @@ def finished_summary(out_dir, cfg: DictConfig) -> dict | None:
 
 def with_rerun(cfg: DictConfig, out_dir) -> DictConfig:
     """``cfg`` with the Rerun logger added to ``callbacks`` when ``rerun.enabled`` is true."""
+    from sandsim.episode import ConfigError
+
     opts = cfg.get("rerun")
-    if not opts or not opts.get("enabled", False):
+    if opts is not None and not isinstance(opts, DictConfig):
+        raise ConfigError(f"rerun={opts!r} must be a group of settings (rerun.enabled=true|false, ...)")
+    enabled = opts.get("enabled", False) if opts is not None else False
+    if not isinstance(enabled, bool):
+        raise ConfigError(f"rerun.enabled={enabled!r} must be true or false")
+    if not enabled:
         return cfg
     cfg = cfg.copy()
     extra = {k: v for k, v in OmegaConf.to_container(opts, resolve=True).items() if k != "enabled"}
@@ -170,13 +177,13 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
         # a rerun replaces an earlier failure; stale files must not outlive it
         for stale in ("failed.json", "summary.json", REFUSED_FILE):
             (out / stale).unlink(missing_ok=True)
-    job_cfg = with_rerun(cfg, out)
     if multirun and "sandsim.sim.runtime" in sys.modules:
         # a reused worker keeps its Taichi runtime (and its compiled kernels) from job to job; a job on
         # another backend.arch restarts it
         sys.modules["sandsim.sim.runtime"].allow_restart(True)
     try:
         try:
+            job_cfg = with_rerun(cfg, out)
             summary = run(job_cfg, out)
         except RuntimeError as exc:
             if not (multirun and is_taichi_launch_glitch(exc)):

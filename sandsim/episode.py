@@ -36,8 +36,8 @@ from sandsim.limits import check_grid_size, check_memory
 from sandsim.tasks import Task
 from sandsim.world import World, WorldError
 
-__all__ = ["Episode", "EpisodeCallback", "build", "check_config", "run", "ConfigError", "METRICS_HEADER", "episode_rngs",
-           "start_episode", "measure"]
+__all__ = ["Episode", "EpisodeCallback", "build", "check_config", "run", "ConfigError", "METRICS_HEADER",
+           "episode_rngs", "start_episode", "measure"]
 
 log = logging.getLogger("sandsim")
 

@@ -1,6 +1,7 @@
 """Simulator speed: particle-iterations per second and real-time factor on a settled 10k-particle
 pile, a per-stage breakdown, and (with ``--episode``) the wall time of the default 50-sweep letter
-episode. Prints a Markdown block for benchmarks/RESULTS.md ("Simulator" section).
+episode as a first run (empty Taichi offline cache and pile cache) and warm, each with its breakdown
+(start-up, reset, planning, execution, sensing, metrics, logging; solver launches and kernel time). Prints a Markdown block for benchmarks/RESULTS.md ("Simulator" section).
 
     .venv/bin/python benchmarks/bench_sim.py [--particles 10000] [--seconds 0.5] [--episode] [--profile] [--floor]
                                              [--arch cpu|cuda|vulkan]
@@ -206,16 +207,42 @@ def floor_ms(scene, reps: int = 60) -> dict:
     return out
 
 
-def episode_wall_s(arch: str = "cpu") -> tuple[float, str]:
-    out = Path("/tmp/bench_sim_episode")
+def episode_wall_s(arch: str = "cpu", fresh: bool = False) -> tuple[float, str, dict]:
+    """Wall time of the default letter episode as a whole process, its one-line summary and its
+    ``timing_s`` breakdown. ``fresh``: with empty Taichi offline and pile caches, as a first run
+    after a fresh install (each in a temporary folder: the user's caches are left alone)."""
+    import json
+    import tempfile
+
+    out = Path(tempfile.mkdtemp(prefix="bench_sim_episode_"))
     cmd = [sys.executable, "-m", "sandsim", "+task=letter", "planner=ours", "backend=sim", f"backend.arch={arch}",
            "progress=false",
            f"hydra.run.dir={out}"]
+    env = dict(os.environ)
+    if fresh:
+        env["TI_OFFLINE_CACHE_FILE_PATH"] = tempfile.mkdtemp(prefix="bench_ticache_")
+        env["SANDSIM_CACHE_DIR"] = tempfile.mkdtemp(prefix="bench_sandsim_cache_")
     t0 = time.perf_counter()
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     line = (res.stdout.strip().splitlines() or [res.stderr.strip()[-300:]])[-1]
-    return wall, line
+    try:
+        timing = json.loads((out / "summary.json").read_text()).get("timing_s", {})
+    except (OSError, ValueError):
+        timing = {}
+    return wall, line, timing
+
+
+def breakdown(wall: float, timing: dict) -> str:
+    """One line: where the episode's wall time went (``summary.json``'s ``timing_s``)."""
+    if not timing:
+        return "(no timing_s in summary.json)"
+    parts = ["reset", "plan", "execute", "observe", "metrics", "logging"]
+    inside = timing.get("total", 0.0)
+    txt = ", ".join(f"{k} {timing[k]:.1f}" for k in parts if k in timing)
+    return (f"{wall:.1f} s process = {wall - inside:.1f} start-up (imports, Hydra, compiling) + {inside:.1f} episode "
+            f"({txt}); simulator {timing.get('sim_launches', 0)} launches, {timing.get('sim_kernel_s', 0.0):.1f} s in "
+            f"kernels (reset + execute + the camera's render excluded), pile cache {timing.get('pile_cache', '?')}")
 
 
 def main() -> None:
@@ -288,9 +315,11 @@ def main() -> None:
                   f"| {fmt(floor['taichi_serial'])} | {fmt(floor['taichi_parallel'])} | {fmt(floor['c_1'])} | "
                   f"{fmt(floor['c_2'])} |"]
     if args.episode:
-        wall, line = episode_wall_s(arch)
-        lines += ["", f"Default letter episode (`python -m sandsim +task=letter planner=ours backend=sim`): "
-                      f"{wall:.0f} s wall. `{line}`"]
+        first = episode_wall_s(arch, fresh=True)
+        warm = episode_wall_s(arch)
+        lines += ["", "Default letter episode (`python -m sandsim +task=letter planner=ours backend=sim`), whole process:",
+                  f"- first run (empty Taichi and pile caches): {breakdown(first[0], first[2])}",
+                  f"- warm: {breakdown(warm[0], warm[2])}", f"- `{warm[1]}`"]
     lines.append(f"Load average after: {os.getloadavg()[0]:.2f}.")
     print("\n".join(lines))
 

@@ -224,20 +224,26 @@ class RerunLogger(EpisodeCallback):
             radii=0.001))
 
     def _log_spatula(self, sweep, step: int) -> None:
+        """The blade's ``motion_poses + 1`` poses along the sweep, as one column (one call, not one
+        log per pose) on the ``motion`` timeline, at this ``sweep``."""
         import rerun as rr
 
         s, e = np.asarray(sweep.start_m), np.asarray(sweep.end_m)
         v = e - s
         yaw = float(np.arctan2(v[1], v[0])) if sweep.length_m > 0 else 0.0
-        box = dict(half_sizes=[[_BLADE_THICKNESS_M / 2, sweep.width_m / 2, _BLADE_HEIGHT_M / 2]],
-                   rotation_axis_angles=[rr.RotationAxisAngle(axis=[0, 0, 1], radians=yaw)],
-                   colors=[(60, 60, 200)])
-        for k in range(self.motion_poses + 1):
-            f = k / self.motion_poses
-            self._rec.set_time("motion", sequence=(step - 1) * self.motion_poses + k)
-            p = s + f * v
-            z = sweep.blade_height_m + _BLADE_HEIGHT_M / 2  # a grading sweep holds the blade above the table
-            self._rec.log("world/spatula", rr.Boxes3D(centers=[[p[0], p[1], z]], **box))
+        k = np.arange(self.motion_poses + 1)
+        along = s[None, :] + (k / self.motion_poses)[:, None] * v[None, :]
+        z = sweep.blade_height_m + _BLADE_HEIGHT_M / 2  # a grading sweep holds the blade above the table
+        centres = np.column_stack([along, np.full(k.size, z)])
+        half = np.tile([_BLADE_THICKNESS_M / 2, sweep.width_m / 2, _BLADE_HEIGHT_M / 2], (k.size, 1))
+        self._rec.send_columns(
+            "world/spatula",
+            indexes=[rr.TimeColumn("sweep", sequence=np.full(k.size, step)),
+                     rr.TimeColumn("motion", sequence=(step - 1) * self.motion_poses + k)],
+            columns=rr.Boxes3D.columns(
+                centers=centres, half_sizes=half,
+                rotation_axis_angles=[rr.RotationAxisAngle(axis=[0, 0, 1], radians=yaw)] * k.size,
+                colors=np.tile([60, 60, 200], (k.size, 1)).astype(np.uint8)))
 
     def _log_edges(self, plan) -> None:
         import rerun as rr

@@ -1065,3 +1065,38 @@ def substeps(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA,
     ictl[14] = kmax
     ictl[15] = finite
     fctl[5] = ti.cast(vmax, ti.f64)
+
+
+# ----------------------------------------------------------------------------------------------
+# state export / import (checkpoints, the pile cache): one launch instead of one per array
+
+
+@ti.kernel
+def export_state(x: V3A, p: V3A, v: V3A, xb: V3A, xa: V3A, q: V3A, cnt: IA, pid: IA, flag: IA, nnb: IA, act: IA,
+                 nb: IA2, lam: FA2, wsh: FA2, lams: FA2, fv: ti.types.ndarray(dtype=ti.f32, ndim=3), iv: IA2,
+                 nbw: IA2, lamw: FA2, wshw: FA2, lamsw: FA2, n: ti.i32, width: ti.i32, to_arrays: ti.i32):
+    """Copy the solver's state arrays (rows ``0:n``; the per-contact ones' first ``width`` columns)
+    into NumPy buffers (``to_arrays = 1``) or back (``0``): ``fv[i]`` = x, p, v, xb, xa, q;
+    ``iv[i]`` = cnt, pid, flag, nnb, act; ``nbw``, ``lamw``, ``wshw``, ``lamsw``."""
+    for i in range(n):
+        if to_arrays == 1:
+            for a in ti.static(range(3)):
+                fv[i, 0, a], fv[i, 1, a], fv[i, 2, a] = x[i][a], p[i][a], v[i][a]
+                fv[i, 3, a], fv[i, 4, a], fv[i, 5, a] = xb[i][a], xa[i][a], q[i][a]
+            iv[i, 0], iv[i, 1], iv[i, 2], iv[i, 3], iv[i, 4] = cnt[i], pid[i], flag[i], nnb[i], act[i]
+            for s in range(width):
+                nbw[i, s], lamw[i, s], wshw[i, s] = nb[i, s], lam[i, s], wsh[i, s]
+            for k in ti.static(range(N_SHAPES)):
+                lamsw[i, k] = lams[i, k]
+        else:
+            x[i] = vec3(fv[i, 0, 0], fv[i, 0, 1], fv[i, 0, 2])
+            p[i] = vec3(fv[i, 1, 0], fv[i, 1, 1], fv[i, 1, 2])
+            v[i] = vec3(fv[i, 2, 0], fv[i, 2, 1], fv[i, 2, 2])
+            xb[i] = vec3(fv[i, 3, 0], fv[i, 3, 1], fv[i, 3, 2])
+            xa[i] = vec3(fv[i, 4, 0], fv[i, 4, 1], fv[i, 4, 2])
+            q[i] = vec3(fv[i, 5, 0], fv[i, 5, 1], fv[i, 5, 2])
+            cnt[i], pid[i], flag[i], nnb[i], act[i] = iv[i, 0], iv[i, 1], iv[i, 2], iv[i, 3], iv[i, 4]
+            for s in range(width):
+                nb[i, s], lam[i, s], wsh[i, s] = nbw[i, s], lamw[i, s], wshw[i, s]
+            for k in ti.static(range(N_SHAPES)):
+                lams[i, k] = lamsw[i, k]

@@ -33,6 +33,7 @@ in place at 0.05 m/s (see the README's simulator section for the measurements of
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,6 +147,8 @@ class GranularSolver:
         self.substeps = 0
         self.rebuilds = 0
         self.max_neighbours = 0
+        self.launches = 0     # solver kernel launches (substep, substeps, predict, rebuild)
+        self.kernel_s = 0.0   # wall time in them, launch overhead included (s)
         self._built = False
         self._force_rebuild = True
         self._last_out = np.zeros(8, dtype=np.float32)
@@ -297,19 +300,29 @@ class GranularSolver:
         self._predicted = None
         self.rebuild()
 
-    #: the Taichi arrays of one row per particle that :meth:`state` saves (the grid's cell arrays,
-    #: ``gout``, ``bsum`` and ``out`` are rewritten before every read and are left out)
-    STATE_ARRAYS = ("x", "p", "v", "xb", "xa", "x2", "p2", "v2", "xa2", "cnt", "pid", "flag", "cid", "perm", "nnb",
-                    "cnt2", "pid2", "order", "act", "nb", "lam", "wsh", "lams")
     #: the host's scalars that :meth:`state` saves
     STATE_SCALARS = ("n", "na", "time_s", "substeps", "rebuilds", "max_neighbours", "_force_rebuild", "_moved")
 
     def state(self) -> dict:
-        """Everything a later substep reads, as NumPy arrays: the particle arrays
-        (:attr:`STATE_ARRAYS`, rows ``0:n``), the parameter vector, the last substep's results and
-        the host's counters. :meth:`restore` on a solver of the same material, settings and
-        domain continues bit for bit as this one would (tested)."""
-        out = {name: getattr(self, name).to_numpy()[: self.n] for name in self.STATE_ARRAYS}
+        """Everything a later substep reads, as NumPy arrays (one launch of
+        :func:`kernels.export_state`): rows ``0:n`` of positions, predicted positions, velocities,
+        positions at the last list build, sleep anchors and the passes' snapshot (``fv``), sleep
+        counters, spawn indices, contact flags, list lengths and the active list (``iv``), the
+        neighbour lists with their penetration sums and shares (only the ``max(nnb)`` columns a
+        list can fill) and the shapes' penetration sums; the parameter vector, the last substep's
+        results and the host's counters. Left out are the arrays every reader finds rewritten
+        first: the rebuild's scatter and sort buffers, the overlap passes' marks, the grid's cell
+        arrays. :meth:`restore` on a solver of the same material, settings and domain continues
+        bit for bit as this one would (tested)."""
+        n = self.n
+        width = 1
+        if n:
+            width = max(1, int(self.nnb.to_numpy()[:n].max()))
+        out = {"fv": np.zeros((n, 6, 3), np.float32), "iv": np.zeros((n, 5), np.int32),
+               "nb": np.zeros((n, width), np.int32), "lam": np.zeros((n, width), np.float32),
+               "wsh": np.zeros((n, width), np.float32), "lams": np.zeros((n, K.N_SHAPES), np.float32)}
+        if n:
+            self._copy_state(out, n, width, 1)
         out["prm"] = self._prm.copy()
         out["last_out"] = np.asarray(self._last_out, np.float32).copy()
         for name in self.STATE_SCALARS:
@@ -318,27 +331,29 @@ class GranularSolver:
         out["predicted"] = np.asarray(pred if pred is not None else (np.nan, np.nan, -1), np.float64)
         return out
 
+    def _copy_state(self, arrays: dict, n: int, width: int, to_arrays: int) -> None:
+        K.export_state(self.x, self.p, self.v, self.xb, self.xa, self.p2, self.cnt, self.pid, self.flag, self.nnb,
+                       self.act, self.nb, self.lam, self.wsh, self.lams, arrays["fv"], arrays["iv"], arrays["nb"],
+                       arrays["lam"], arrays["wsh"], arrays["lams"], n, width, to_arrays)
+
     def restore(self, state: dict) -> None:
         """Put this solver into a :meth:`state` (arrays are allocated for its particle count when
         the solver has fewer)."""
         n = int(state["n"])
         if not self._built or self.capacity < n:
             self.build(max(n, 1))
-        for name in self.STATE_ARRAYS:
-            arr = getattr(self, name)
-            full = np.zeros(arr.shape + ((3,) if name in self._VEC3 else ()), arr.to_numpy().dtype)
-            full[:n] = state[name]
-            arr.from_numpy(full)
+        if n:
+            arrays = {k: np.ascontiguousarray(state[k]) for k in ("fv", "iv", "nb", "lam", "wsh", "lams")}
+            self._copy_state(arrays, n, arrays["nb"].shape[1], 0)
         self._prm[:] = state["prm"]
         self._prm_dirty = True
         self._last_out = np.asarray(state["last_out"], np.float32).copy()
+        types = {"n": int, "na": int, "time_s": float, "substeps": int, "rebuilds": int, "max_neighbours": int,
+                 "_force_rebuild": bool, "_moved": float}
         for name in self.STATE_SCALARS:
-            value = state[name].item() if hasattr(state[name], "item") else state[name]
-            setattr(self, name, type(getattr(self, name))(value) if name != "_force_rebuild" else bool(value))
+            setattr(self, name, types[name](np.asarray(state[name]).item()))
         pred = np.asarray(state["predicted"], np.float64)
         self._predicted = None if pred[2] < 0 else (float(pred[0]), float(pred[1]), int(pred[2]))
-
-    _VEC3 = ("x", "p", "v", "xb", "xa", "x2", "p2", "v2", "xa2")
 
     # The readers below return row ``i`` for the ``i``-th particle given to :meth:`set_particles`
     # (``spawn_order=True``, the default): rebuilds re-sort the arrays by cell every
@@ -382,11 +397,13 @@ class GranularSolver:
             return
         light, ser, par = self._loop_modes()
         resort = resort or self.rebuilds % self.RESORT_EVERY == 0
+        t0 = time.perf_counter()
         res = K.rebuild_lists(self.x, self.p, self.p2, self.v, self.xa, self.cnt, self.pid, self.x2, self.v2, self.xa2,
                               self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act, self.xb,
                               self.nb, self.nnb, self.lam, self.cell_count, self.cell_start, self.cell_cursor,
                               self.gout, self.bsum, self.n, self._list_radius_m, self._sleep_steps(), int(everyone),
                               int(resort), ser, light, par)
+        self._count_launch(t0)
         self._rebuilt(int(res[0]), int(res[1]), int(res[2]))
 
     @property
@@ -465,6 +482,7 @@ class GranularSolver:
         rebuild = bool(self._force_rebuild or self._last_out[4] > 0
                        or self._moved + 0.1 * r > 0.5 * pr.skin_radii * r)
         resort = rebuild and self.rebuilds % self.RESORT_EVERY == 0
+        t0 = time.perf_counter()
         K.substep(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.pid, self.x2, self.v2,
                   self.xa2, self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act,
                   self.flag, self.nb, self.nnb, self.wsh, self.lam, self.lams, self.cell_count,
@@ -475,6 +493,7 @@ class GranularSolver:
                   math.exp(-pr.damping_per_s * dt),
                   pr.sleep_speed_mps, ser, light, par, bool(self.OVERLAP_PASSES_VISIT_ALL))
         out = res.copy() if res is self._res else res.to_numpy()
+        self._count_launch(t0)
         self._last_out = out
         self._moved = float(out[5])
         self.time_s += dt
@@ -491,9 +510,15 @@ class GranularSolver:
         key = (pr.dt_s, pr.gravity_mps2, self._sleep_steps())
         if self._predicted != key:
             light = self._loop_modes()[0]
+            t0 = time.perf_counter()
             self._moved = K.predict(self.x, self.p, self.v, self.xb, self.cnt, self.act, self.na, pr.dt_s,
                                     pr.gravity_mps2, key[2], light)
+            self._count_launch(t0)
         self._predicted = key
+
+    def _count_launch(self, t0: float) -> None:
+        self.launches += 1
+        self.kernel_s += time.perf_counter() - t0
 
     def _check_escaped(self, out) -> None:
         if out[2] > 0:
@@ -581,6 +606,7 @@ class GranularSolver:
         fctl[0:5] = (0.1 * r, 0.5 * pr.skin_radii * r, rest_speed_mps, self._moved, float(self._last_out[4]))
         rows = np.ascontiguousarray(tool[offset:offset + k]) if tool is not None else self._no_tool
         dt = pr.dt_s
+        t0 = time.perf_counter()
         K.substeps(self.x, self.p, self.p2, self.v, self.xb, self.xa, self.cnt, self.pid, self.x2, self.v2,
                    self.xa2, self.cnt2, self.pid2, self.cid, self.perm, self.order, self.act,
                    self.flag, self.nb, self.nnb, self.wsh, self.lam, self.lams, self.cell_count,
@@ -588,6 +614,7 @@ class GranularSolver:
                    fctl, self._list_radius_m, self._sleep_steps(), int(pr.prestab_iterations), int(pr.iterations),
                    int(pr.overlap_passes), dt, pr.gravity_mps2, pr.speed_cap_mps, math.exp(-pr.damping_per_s * dt),
                    pr.sleep_speed_mps, bool(self.OVERLAP_PASSES_VISIT_ALL))
+        self._count_launch(t0)
         done, stop, nreb = int(ictl[8]), int(ictl[11]), int(ictl[12])
         out = self._res.copy()
         self._last_out = out

@@ -26,7 +26,11 @@ rerun:                   # a Rerun recording run.rrd in each run folder (python 
   enabled: true
   top_edges: 30          # heaviest transport edges drawn per sweep
   max_particles: 20000   # particles drawn at most (an evenly strided subset)
-resume: true             # multirun: skip jobs whose folder holds summary.json of the same config
+resume: true             # skip a job whose folder holds summary.json of the same config (multirun), and continue
+                         # an interrupted episode from its folder's checkpoint.pkl (false: start over)
+checkpoint:              # after every sweep, checkpoint.pkl in the run folder (sandsim.checkpoint)
+  enabled: true
+  keep: latest           # latest | all (all: also checkpoints/sweep_NNNN.pkl, one per sweep)
 
 hydra:
   job:

@@ -75,6 +75,9 @@ class Episode:
     meta: dict = field(default_factory=dict)
     progress: bool = True
     grade_tolerance_m: float = DEFAULT_GRADE_TOLERANCE_M
+    checkpoint: bool = True         # checkpoint.pkl after every sweep (sandsim.checkpoint)
+    checkpoint_keep: str = "latest"
+    resume: bool = True             # continue from the run folder's checkpoint when it has one
 
 
 def _instantiate(node, what: str, **kwargs):
@@ -213,6 +216,7 @@ def build(cfg: DictConfig) -> Episode:
                         "metrics.grade_tolerance_m")
     if not (tolerance > 0 and np.isfinite(tolerance)):
         raise ConfigError(f"metrics.grade_tolerance_m={tolerance} must be a positive height in metres")
+    checkpointing, keep, resume = _checkpoint_settings(cfg)
     factory = _instantiate(cfg.backend, "backend", _partial_=True)
     try:
         world = factory(grid=grid, volume_m3=volume)
@@ -247,7 +251,28 @@ def build(cfg: DictConfig) -> Episode:
     if "material" in cfg and cfg.material is not None:
         meta["material"] = cfg.material.get("name")
     return Episode(world, planner, task, init, grid, sweeps, seed, threshold, callbacks, meta,
-                   bool(cfg.get("progress", True)), tolerance)
+                   bool(cfg.get("progress", True)), tolerance, checkpointing, keep, resume)
+
+
+def _checkpoint_settings(cfg) -> tuple[bool, str, bool]:
+    """``(checkpoint.enabled, checkpoint.keep, resume)``, checked (see :mod:`sandsim.checkpoint`)."""
+    from sandsim.checkpoint import KEEP
+
+    node = cfg.get("checkpoint")
+    node = {} if node is None else node
+    if not isinstance(node, DictConfig) and not isinstance(node, dict):
+        raise ConfigError(f"checkpoint={node!r} must be a group of settings (checkpoint.enabled, checkpoint.keep)")
+    unknown = sorted(set(node) - {"enabled", "keep"})
+    if unknown:
+        raise ConfigError(f"checkpoint.{unknown[0]} is not a setting; valid settings: enabled, keep")
+    enabled, keep, resume = node.get("enabled", True), node.get("keep", "latest"), cfg.get("resume", True)
+    if not isinstance(enabled, bool):
+        raise ConfigError(f"checkpoint.enabled={enabled!r} must be true or false")
+    if keep not in KEEP:
+        raise ConfigError(f"checkpoint.keep={keep!r} is not valid; valid: {', '.join(KEEP)}")
+    if not isinstance(resume, bool):
+        raise ConfigError(f"resume={resume!r} must be true or false")
+    return enabled, str(keep), resume
 
 
 #: the paper's table, over which its sweep budgets were set (0.5 m x 0.5 m)
@@ -442,26 +467,55 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
     summary: dict[str, Any] = dict(ep.meta)
     summary["status"] = "running"
     t_start = time.perf_counter()
+    clock = _Clock()
+    from sandsim import checkpoint as ckpt
+
+    fp = ckpt.fingerprint(config, ep.meta)
+    try:
+        saved = ckpt.load(out, fp) if ep.resume and ep.checkpoint else None
+    except ckpt.CheckpointError as exc:
+        ep.world.close()
+        raise ConfigError(str(exc)) from None
+    if saved is None:
+        ckpt.remove(out)  # a checkpoint of a run that is started over
     with ep.world:
-        initial, target = start_episode(ep, rng_target)
-        e0, i0 = measure(initial, target, ep.iou_threshold_m)
-        g0 = grade_errors(initial, target, ep.grade_tolerance_m)
+        if saved is None:
+            with clock("reset"):
+                initial, target = start_episode(ep, rng_target)
+            with clock("metrics"):
+                e0, i0 = measure(initial, target, ep.iou_threshold_m)
+            g0 = grade_errors(initial, target, ep.grade_tolerance_m)
+            metrics = CsvAppender(out / "metrics.csv", METRICS_HEADER)
+            steps_log = open(out / "steps.jsonl", "w", encoding="utf-8")
+            metrics.append({"step": 0, "emd_mm": e0, "iou": i0, "plan_ms": 0.0, **g0})
+            current, done, lost, last = initial, 0, 0.0, (e0, i0, g0)
+        else:  # an interrupted episode: on from its last completed sweep (sandsim.checkpoint)
+            with clock("reset"):
+                initial, target, current = saved["initial"], saved["target"], saved["current"]
+                e0, i0, g0 = saved["initial_metrics"]
+                done, lost, last = int(saved["step"]), float(saved["lost"]), saved["last_metrics"]
+                ep.planner = saved["planner"]
+                rng_plan.bit_generator.state = saved["rng_plan"]
+                ep.world.restore(saved["world"])
+                metrics = CsvAppender.resume(out / "metrics.csv", METRICS_HEADER, done + 1)
+                steps_log = _resume_lines(out / "steps.jsonl", done)
+                resumed = {"event": "resumed", "after_step": done, "exact": bool(ep.world.resumes_exactly)}
+                if not ep.world.resumes_exactly:  # a real cell: sensed as it is now
+                    current = ep.world.observe()
+                    steps_log.write(json.dumps(resumed) + "\n")
+                    steps_log.flush()
+                summary["resumed"] = saved.get("resumed", []) + [resumed]
+            log.info("resuming %s after sweep %d of %d", out, done, ep.sweeps)
         summary.update(initial_emd_mm=e0, initial_iou=i0, iou_threshold_m=ep.iou_threshold_m,
                        **{f"initial_{k}": v for k, v in g0.items()}, grade_tolerance_m=ep.grade_tolerance_m)
-        metrics = CsvAppender(out / "metrics.csv", METRICS_HEADER)
-        steps_log = open(out / "steps.jsonl", "w", encoding="utf-8")
-        row = {"step": 0, "emd_mm": e0, "iou": i0, "plan_ms": 0.0, **g0}
-        metrics.append(row)
-        for cb in ep.callbacks:
-            cb.on_start(ep, initial, target)
-        current = initial
-        done = 0
+        with clock("logging"):
+            for cb in ep.callbacks:
+                cb.on_start(ep, initial, target)
         status = "finished"
         error = None
-        lost = 0.0
-        bar = _progress(ep)
+        bar = _progress(ep, done)
         try:
-            for step in range(1, ep.sweeps + 1):
+            for step in range(done + 1, ep.sweeps + 1):
                 t0 = time.perf_counter()
                 try:
                     sweep = ep.planner(current, target, rng_plan)
@@ -472,23 +526,37 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
                     break
                 sweep = ep.task.grade(sweep, target)   # a grading task raises the blade
                 plan_ms = 1000.0 * (time.perf_counter() - t0)
-                info = ep.world.execute(sweep) or {}
+                with clock("execute"):
+                    ckpt.kill_point("sweep", step)
+                    info = ep.world.execute(sweep) or {}
                 lost += float(info.get("lost_volume_m3", 0.0))
-                before, current = current, ep.world.observe()
+                with clock("observe"):
+                    ckpt.kill_point("sensing", step)
+                    before, current = current, ep.world.observe()
                 t1 = time.perf_counter()
                 ep.planner.observe(before, sweep, current)   # planners that adapt to what they see
                 plan_ms += 1000.0 * (time.perf_counter() - t1)
-                e, i = measure(current, target, ep.iou_threshold_m)
-                row = {"step": step, "emd_mm": e, "iou": i, "plan_ms": plan_ms,
-                       **grade_errors(current, target, ep.grade_tolerance_m)}
+                clock.add("plan", plan_ms / 1000.0)
+                with clock("metrics"):
+                    e, i = measure(current, target, ep.iou_threshold_m)
+                    row = {"step": step, "emd_mm": e, "iou": i, "plan_ms": plan_ms,
+                           **grade_errors(current, target, ep.grade_tolerance_m)}
                 metrics.append(row)
                 steps_log.write(json.dumps({"step": step, "sweep": sweep.to_dict(),
                                             **{k: v for k, v in info.items() if _jsonable(v)}}) + "\n")
                 steps_log.flush()
                 os.fsync(steps_log.fileno())
-                for cb in ep.callbacks:
-                    cb.on_step(ep, step, sweep, current, row, info)
-                done = step
+                with clock("logging"):
+                    for cb in ep.callbacks:
+                        cb.on_step(ep, step, sweep, current, row, info)
+                done, last = step, (e, i, {k: row[k] for k in g0})
+                if ep.checkpoint:
+                    with clock("checkpoint"):
+                        ep.checkpoint = ckpt.save(out, {"fingerprint": fp, "step": done, "world": ep.world.state(),
+                                        "planner": ep.planner, "rng_plan": rng_plan.bit_generator.state,
+                                        "initial": initial, "target": target, "current": current,
+                                        "initial_metrics": (e0, i0, g0), "last_metrics": last, "lost": lost,
+                                        "resumed": summary.get("resumed", [])}, ep.checkpoint_keep) > 0
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(emd_mm=f"{e:.1f}", iou=f"{i:.2f}")
@@ -500,40 +568,82 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
                 bar.close()
             metrics.close()
             steps_log.close()
-        final_emd, final_iou = measure(current, target, ep.iou_threshold_m)
+        final_emd, final_iou, final_grade = last  # the metrics of the last observed map (row `done`)
         summary.update(
             status=status, sweeps_done=done, final_emd_mm=final_emd, final_iou=final_iou,
             emd_ratio=final_emd / e0 if e0 > 0 else 0.0, lost_volume_m3=lost,
             wall_s=time.perf_counter() - t_start,
-            **{f"final_{k}": v for k, v in grade_errors(current, target, ep.grade_tolerance_m).items()},
+            **{f"final_{k}": v for k, v in final_grade.items()},
         )
         if error:
             summary["error"] = error
         atomic_save_npz(out / "heightmaps.npz", target=target.heights_m, initial=initial.heights_m,
                         final=current.heights_m, resolution_m=np.float64(ep.grid.resolution_m),
                         origin_m=np.asarray(ep.grid.origin_m, dtype=float))
-        for cb in ep.callbacks:
-            cb.on_end(ep, summary)
+        with clock("logging"):
+            for cb in ep.callbacks:
+                cb.on_end(ep, summary)
+        summary["timing_s"] = {**clock.totals, "total": time.perf_counter() - t_start,
+                               **(ep.world.stats() if hasattr(ep.world, "stats") else {})}
     if config is not None:
         summary["config"] = config
     if status == "failed":
         atomic_write_json(out / "failed.json", summary)
         raise WorldError(error)
     atomic_write_json(out / "summary.json", summary)
+    ckpt.remove(out)  # summary.json is the record now
     return summary
+
+
+def _resume_lines(path: Path, lines: int):
+    """``steps.jsonl`` cut back to its first ``lines`` lines (atomically), open for appending."""
+    from sandsim.io import atomic_write_text
+
+    kept = []
+    if path.exists():
+        with open(path, encoding="utf-8", newline="") as f:
+            kept = f.read().splitlines(keepends=True)[:lines]
+    if len(kept) < lines:
+        raise WorldError(f"{path} holds {len(kept)} of the {lines} sweeps the checkpoint has done")
+    atomic_write_text(path, "".join(kept))
+    return open(path, "a", encoding="utf-8")
+
+
+class _Clock:
+    """Wall time per part of an episode (``summary.json``'s ``timing_s``: reset, plan, execute,
+    observe, metrics, logging), for ``benchmarks/bench_sim.py --episode``'s breakdown."""
+
+    def __init__(self):
+        self.totals: dict[str, float] = {}
+
+    def add(self, part: str, seconds: float) -> None:
+        self.totals[part] = self.totals.get(part, 0.0) + seconds
+
+    def __call__(self, part: str):
+        import contextlib
+
+        @contextlib.contextmanager
+        def timed():
+            t0 = time.perf_counter()
+            try:
+                yield
+            finally:
+                self.add(part, time.perf_counter() - t0)
+
+        return timed()
 
 
 def _jsonable(v) -> bool:
     return isinstance(v, (int, float, str, bool, list, dict)) or v is None
 
 
-def _progress(ep: Episode):
+def _progress(ep: Episode, done: int = 0):
     if not ep.progress or ep.sweeps == 0:
         return None
     from tqdm import tqdm
 
     desc = f"{ep.meta['task']}/{ep.meta['planner']}/{ep.meta['init']}/s{ep.seed}"
-    return tqdm(total=ep.sweeps, desc=desc, unit="sweep", leave=False, dynamic_ncols=True)
+    return tqdm(total=ep.sweeps, initial=done, desc=desc, unit="sweep", leave=False, dynamic_ncols=True)
 
 
 def one_line(summary: dict) -> str:

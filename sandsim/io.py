@@ -14,7 +14,7 @@ import numpy as np
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_save_npz", "CsvAppender"]
 
 
-def atomic_write_bytes(path, data: bytes) -> None:
+def atomic_write_bytes(path, data: bytes, before_replace=None) -> None:
     """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``: a reader
     (or a crash) sees either the old file or the whole new one, never a half-written one.
 
@@ -28,6 +28,8 @@ def atomic_write_bytes(path, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        if before_replace is not None:  # tests: an interruption between the write and the rename
+            before_replace()
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -84,6 +86,23 @@ class CsvAppender:
         self._w = csv.writer(self._f)
         self._w.writerow(self.header)
         self._sync()
+
+    @classmethod
+    def resume(cls, path, header: list[str], rows: int) -> "CsvAppender":
+        """Reopen a log to go on after ``rows`` data rows: the file is cut back to its header and
+        those rows (atomically), and appends follow. Raises ``ValueError`` when it holds another
+        header or fewer rows."""
+        path = Path(path)
+        with open(path, encoding="utf-8", newline="") as f:  # the csv module's \r\n kept as written
+            lines = f.read().splitlines(keepends=True)
+        if not lines or lines[0].rstrip("\r\n").split(",") != list(header) or len(lines) - 1 < rows:
+            raise ValueError(f"{path}: not the log of {rows} rows under the header {','.join(header)}")
+        atomic_write_text(path, "".join(lines[: rows + 1]))
+        self = cls.__new__(cls)
+        self.path, self.header = path, list(header)
+        self._f = open(path, "a", newline="", encoding="utf-8")
+        self._w = csv.writer(self._f)
+        return self
 
     def append(self, row: dict) -> None:
         self._w.writerow([_fmt(row[k]) for k in self.header])

@@ -222,6 +222,19 @@ class HardwareWorld(World):
     def observe(self) -> HeightMap:
         return self.source.observe()
 
+    def state(self) -> dict:
+        """The sweep count (trajectory files go on numbering from it) and, with a simulated cell,
+        the simulator's state; the material itself is sensed afresh on resuming."""
+        sim = self.scene.state() if self.scene is not None and hasattr(self.scene, "state") else None
+        return {"sweeps_planned": self.sweeps_planned, "scene": sim}
+
+    def restore(self, state) -> None:
+        """Resume after an interruption: the cell is as it is now (re-sensed by the episode)."""
+        if self.scene is not None and state.get("scene") is not None:
+            self.scene.restore(state["scene"])
+        self.source.reset()
+        self.sweeps_planned = int(state.get("sweeps_planned", 0))
+
     def measured_q(self) -> np.ndarray:
         return self.q_park.copy() if self.robot is None else self.robot.measured_q()
 

@@ -50,6 +50,17 @@ class PushModelWorld(World):
             raise ValueError("set_heightmap: the height map is not on the world's grid")
         self._map = heightmap
 
+    resumes_exactly = True
+
+    def state(self):
+        """The current height map (all the push model carries)."""
+        return {"map": self._map}
+
+    def restore(self, state) -> None:
+        if state is None:
+            raise ValueError("PushModelWorld.restore: the push model needs its saved map")
+        self._map = state["map"]
+
     def observe(self) -> HeightMap:
         if self._map is None:
             raise RuntimeError("PushModelWorld.observe() before reset()")

@@ -162,3 +162,29 @@ class SimWorld(World):
 
     def particles_m(self):
         return self.scene.positions() if self._reset else None
+
+    resumes_exactly = True
+
+    def state(self) -> dict:
+        """The solver's state (every particle array and counter), the camera's noise generator and
+        the reset info: :meth:`restore` continues bit for bit."""
+        if not self._reset:
+            raise RuntimeError("SimWorld.state() before reset()")
+        return {"scene": self.scene.state(), "camera_rng": self.scene.camera.rng.bit_generator.state,
+                "reset_info": dict(self.reset_info)}
+
+    def restore(self, state) -> None:
+        if state is None:
+            raise ValueError("SimWorld.restore: the simulator needs its saved state")
+        self.scene.restore(state["scene"])
+        self.scene.camera.rng.bit_generator.state = state["camera_rng"]
+        self.reset_info = dict(state["reset_info"])
+        self._reset = True
+
+    def stats(self) -> dict:
+        """The simulator's share of the episode's ``timing_s``: solver kernel launches and the wall
+        time in them (s, launch overhead included), substeps, and whether the initial pile came
+        from the pile cache."""
+        solver = self.scene.solver
+        return {"sim_launches": solver.launches, "sim_kernel_s": solver.kernel_s, "sim_substeps": solver.substeps,
+                "pile_cache": self.reset_info.get("pile_cache", "off")}

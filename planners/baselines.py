@@ -12,7 +12,7 @@ import numpy as np
 
 from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner, TargetReached
 from planners.heightmap import HeightMap, Sweep
-from planners.ot import check_solver, transport_plan
+from planners.ot import DEFAULT_SOLVER, check_solver, transport_plan
 
 __all__ = ["MaxOTPlanner", "DiffMapPlanner"]
 
@@ -22,7 +22,7 @@ class MaxOTPlanner(Planner):
 
     name = "max_ot"
 
-    def __init__(self, solver: str = "auto", **kw):
+    def __init__(self, solver: str = DEFAULT_SOLVER, **kw):
         super().__init__(**kw)
         self.solver = solver
         check_solver(solver, solver_key="planner.solver")

@@ -44,7 +44,7 @@ import numpy as np
 
 from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner
 from planners.metrics import emd_mm
-from planners.ot import transport_plan
+from planners.ot import DEFAULT_SOLVER, transport_plan
 from planners.ours import OursPlanner, score_sweeps
 from planners.sweep_model import DEFAULT_GRID, WEDGE_GRID, SweepModel, SweepModelParams
 from tabletop.heightmap import HeightMap, Sweep
@@ -86,7 +86,7 @@ class LookaheadPlanner(Planner):
                  margin_mm="auto", adaptive: bool = True, memory: int = 20, prior: dict | None = None,
                  alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = 0.03, ot_mode: str = "excess",
-                 back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32), solver: str = "auto", wall_band_m: float = 0.02,
+                 back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32), solver: str = DEFAULT_SOLVER, wall_band_m: float = 0.02,
                  trap_weight: float = 10.0, heap: str = "ahead", **kw):
         super().__init__(**kw)
         for key, value in (("wall_band_m", wall_band_m), ("trap_weight", trap_weight)):

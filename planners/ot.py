@@ -21,8 +21,9 @@ simplex on a sparse cost matrix (the transshipment problem reduced to a bipartit
 entry ``(X_S,i, X_T,j, mass)``. The flow's cost is an upper bound on W1 at most 2.68 % (16) or
 1.29 % (32 neighbours) above it (Bassetti, Gualandi and Veneroni, SIAM J. Optim. 30(3), 2020), and
 the plan's cost ``sum T_ij c_ij`` (straight lines instead of stencil paths) lies between W1 and it.
-``"auto"`` (the planners' default) is ``"pot"`` on grids of at most ``AUTO_STENCIL_ABOVE_CELLS``
-(2500, 50 x 50) cells and ``"stencil"`` above.
+``"auto"`` (``DEFAULT_SOLVER``: the default of :func:`transport_plan` and of every planner) is
+``"pot"`` on grids of at most ``AUTO_STENCIL_ABOVE_CELLS`` (2500, 50 x 50) cells and ``"stencil"``
+above.
 
 ``mode="excess"`` solves the same W1 cost between ``max(h~S - h~T, 0)`` and ``max(h~T - h~S, 0)``
 (for a metric cost the mass both maps share need not move), a smaller problem with a different,
@@ -38,13 +39,15 @@ import scipy.sparse as sp
 
 from planners.heightmap import EmptyHeightMapError, HeightMap
 
-__all__ = ["TransportPlan", "transport_plan", "emd_m", "SOLVERS", "CHOICES", "STENCIL_WORST_CASE_ERROR",
-           "AUTO_STENCIL_ABOVE_CELLS", "resolve_solver", "ot_memory_bytes", "DENSE_BYTES_PER_PAIR",
-           "STENCIL_BYTES_PER_ARC"]
+__all__ = ["TransportPlan", "transport_plan", "emd_m", "SOLVERS", "CHOICES", "DEFAULT_SOLVER",
+           "STENCIL_WORST_CASE_ERROR", "AUTO_STENCIL_ABOVE_CELLS", "resolve_solver", "ot_memory_bytes",
+           "DENSE_BYTES_PER_PAIR", "STENCIL_BYTES_PER_ARC"]
 
 SOLVERS = ("pot", "highs", "clarabel")  # exact
 STENCIL_SOLVERS = {"stencil": 16, "stencil32": 32}
 CHOICES = SOLVERS + tuple(STENCIL_SOLVERS) + ("auto",)
+#: the solver :func:`transport_plan` and the planners (``solver=``) use unless told otherwise
+DEFAULT_SOLVER = "auto"
 MODES = ("full", "excess")
 
 
@@ -108,14 +111,15 @@ def _cost_matrix(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
 def transport_plan(
     source: HeightMap,
     target: HeightMap,
-    solver: str = "pot",
+    solver: str = DEFAULT_SOLVER,
     mode: str = "full",
     clarabel_threshold: float = 1e-7,
     num_iter_max: int = 1_000_000,
 ) -> TransportPlan:
     """The optimal transport map between the normalised ``source`` and ``target`` maps: exact for
     the solvers in ``SOLVERS``, within the stencil's bound for ``"stencil"`` and ``"stencil32"``
-    (``"auto"``: see the module docstring).
+    (``"auto"``, the default: exact POT up to 50 x 50 cells, the 16-neighbour stencil above; see the
+    module docstring).
 
     Raises :class:`~planners.heightmap.EmptyHeightMapError` if either map holds no material, and
     ``ValueError`` for an unknown ``solver`` or ``mode``.

@@ -47,7 +47,7 @@ import numpy as np
 
 from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner, TargetReached
 from planners.heightmap import HeightMap, Sweep
-from planners.ot import check_solver, transport_plan
+from planners.ot import DEFAULT_SOLVER, check_solver, transport_plan
 from planners.push_model import grade_with_rest
 
 __all__ = ["OursPlanner", "score_sweeps", "DENSE_SCORE_MAX_PAIRS", "CARRY_STEPS_MAX"]
@@ -156,7 +156,7 @@ class OursPlanner(Planner):
     name = "ours"
 
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
-                 delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = "auto",
+                 delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = DEFAULT_SOLVER,
                  ot_mode: str = "full", back_offsets_m=(0.0,), alpha_minus_grade: float = 1.0,
                  carry_through: bool = True, carry_margin_m: float = 0.02, **kw):
         super().__init__(**kw)

@@ -1,10 +1,14 @@
-"""Exact OT between height maps: marginals, solver agreement, closed-form W1, excess mode, bad input."""
+"""Exact OT between height maps: marginals, solver agreement, closed-form W1, excess mode, bad input,
+the default solver."""
+
+import inspect
 
 import numpy as np
 import pytest
 
+from planners import LookaheadPlanner, MaxOTPlanner, OursPlanner
 from planners.heightmap import EmptyHeightMapError, Grid, HeightMap
-from planners.ot import SOLVERS, emd_m, transport_plan
+from planners.ot import AUTO_STENCIL_ABOVE_CELLS, DEFAULT_SOLVER, SOLVERS, emd_m, transport_plan
 
 
 def random_map(grid: Grid, rng: np.random.Generator, empty_fraction: float = 0.3) -> HeightMap:
@@ -123,3 +127,28 @@ def test_bad_input():
     other = HeightMap(np.ones((4, 4)), Grid((4, 4), 0.01))
     with pytest.raises(ValueError, match="different grids"):
         transport_plan(a, other)
+
+
+def test_one_default_solver_for_the_library_and_the_planners():
+    """transport_plan and every planner solve with DEFAULT_SOLVER, "auto", unless told otherwise."""
+    assert DEFAULT_SOLVER == "auto"
+    assert inspect.signature(transport_plan).parameters["solver"].default == DEFAULT_SOLVER
+    for planner in (OursPlanner, MaxOTPlanner, LookaheadPlanner):
+        assert inspect.signature(planner).parameters["solver"].default == DEFAULT_SOLVER, planner
+    assert OursPlanner().solver == MaxOTPlanner().solver == LookaheadPlanner().ours.solver == DEFAULT_SOLVER
+
+
+@pytest.mark.parametrize("mode", ["full", "excess"])
+@pytest.mark.parametrize("shape,solver", [((50, 50), "pot"), ((51, 50), "stencil")])
+def test_the_default_is_pot_up_to_50_by_50_cells_and_the_stencil_above(shape, solver, mode):
+    """The default's plan is, edge for edge, POT's up to 2500 cells (what the default gave before it
+    was "auto") and the 16-neighbour stencil's above."""
+    grid = Grid(shape, 0.01)
+    assert (grid.n_cells <= AUTO_STENCIL_ABOVE_CELLS) == (solver == "pot")
+    rng = np.random.default_rng(7)
+    a, b = random_map(grid, rng), random_map(grid, rng)
+    default, explicit = transport_plan(a, b, mode=mode), transport_plan(a, b, solver=solver, mode=mode)
+    assert default.solver == explicit.solver == solver
+    for field in ("src", "tgt", "mass"):
+        np.testing.assert_array_equal(getattr(default, field), getattr(explicit, field))
+    assert default.cost_m == explicit.cost_m

@@ -41,4 +41,10 @@ class ValidationError(PlanningError):
 
 class RobotFault(HardwareError):
     """The robot stopped mid-motion (connection loss, robot error, reflex). The robot adapter is then
-    locked until :meth:`recover` is called explicitly; nothing is retried automatically."""
+    locked until :meth:`recover` is called explicitly; nothing is retried automatically.
+
+    ``kind`` names the fault where it is known (:data:`hardware.faults.ROBOT_FAULTS`), else ``None``."""
+
+    def __init__(self, message: str, kind: str | None = None):
+        self.kind = kind
+        super().__init__(message)

@@ -18,6 +18,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from hardware.errors import RobotFault
+from hardware.faults import ROBOT_FAULTS
 from hardware.timing import DT_S, Trajectory
 
 __all__ = ["RobotInterface", "RobotBase", "ExecutionResult", "FakeRobot", "FrankyRobot", "PandaPyRobot",
@@ -107,10 +108,13 @@ class FakeRobot(RobotBase):
         fault_at_s: if set, the next motion stops at this time into it with ``fault_kind``
             (``"reflex"``, ``"connection"`` or ``"robot_error"``), for testing error handling.
         on_motion: called with the executed :class:`ExecutionResult` (the fake world follows it).
+
+    Later motions are faulted through :meth:`inject` (the fault schedule of
+    :class:`hardware.faults.FaultSchedule`, driven by the hardware world sweep by sweep).
     """
 
     name = "fake"
-    FAULTS = ("reflex", "connection", "robot_error")
+    FAULTS = ROBOT_FAULTS
 
     def __init__(self, model_name: str, q_init_rad, fault_at_s: float | None = None, fault_kind: str = "reflex",
                  on_motion=None):
@@ -122,6 +126,12 @@ class FakeRobot(RobotBase):
         self.fault_kind = fault_kind
         self.commands: list[Trajectory] = []
         self.on_motion = on_motion
+
+    def inject(self, kind: str, at_s: float) -> None:
+        """Fault the next motion ``at_s`` seconds into it with ``kind`` (one of :attr:`FAULTS`)."""
+        if kind not in self.FAULTS:
+            raise ValueError(f"fault_kind={kind!r}; choose one of {self.FAULTS}")
+        self.fault_at_s, self.fault_kind = float(at_s), kind
 
     def measured_q(self) -> np.ndarray:
         return self.q.copy()
@@ -142,7 +152,7 @@ class FakeRobot(RobotBase):
             self.on_motion(res)
         if stop < n:
             kind, self.fault_at_s = self.fault_kind, None
-            raise RobotFault(f"fake robot: {kind} at t = {res.t_s[-1]:.3f} s into the motion")
+            raise RobotFault(f"fake robot: {kind} at t = {res.t_s[-1]:.3f} s into the motion", kind=kind)
         return res
 
 

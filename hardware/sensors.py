@@ -51,7 +51,8 @@ def render_depth(heightmap: HeightMap, K: np.ndarray, T_table_cam: np.ndarray, s
 
 class FakeDepthCamera:
     """A depth camera that renders the current height map of a world (``observe_world()``), with
-    Gaussian depth noise of ``noise_m``."""
+    Gaussian depth noise of ``noise_m``. :meth:`inject` spoils its next frames (a camera fault of
+    :data:`hardware.faults.CAMERA_FAULTS`: no frame, NaN depth, no returns, half the image missing)."""
 
     def __init__(self, observe_world, K: np.ndarray, T_table_cam: np.ndarray, shape_px: tuple[int, int],
                  noise_m: float = 0.001, seed: int = 0):
@@ -59,12 +60,35 @@ class FakeDepthCamera:
         self.K, self.T_table_cam, self.shape_px = K, T_table_cam, tuple(shape_px)
         self.noise_m = float(noise_m)
         self.rng = np.random.default_rng(seed)
+        self._bad: list[tuple[str, str]] = []  # (kind, part) of the next frames to spoil
 
-    def depth_frame(self) -> tuple[np.ndarray, np.ndarray]:
+    def inject(self, kind: str, frames: int = 1, part: str = "left") -> None:
+        """Spoil the next ``frames`` frames with ``kind``; ``part`` (top, bottom, left, right) is
+        the half of the image a ``frame_partial`` misses."""
+        from hardware.faults import CAMERA_FAULTS
+
+        if kind not in CAMERA_FAULTS:
+            raise ValueError(f"camera fault {kind!r}; choose one of {CAMERA_FAULTS}")
+        self._bad = [(kind, part)] * int(frames)
+
+    def depth_frame(self) -> tuple[np.ndarray | None, np.ndarray]:
+        """``(depth (H, W) in metres, K)``; ``(None, K)`` when the frame was dropped."""
+        kind, part = self._bad.pop(0) if self._bad else (None, None)
+        if kind == "frame_dropped":
+            return None, self.K
         depth = render_depth(self.observe_world(), self.K, self.T_table_cam, self.shape_px)
         if self.noise_m > 0:
             valid = depth > 0
             depth[valid] += self.rng.normal(0.0, self.noise_m, int(valid.sum()))
+        if kind == "depth_nan":
+            depth[:] = np.nan
+        elif kind == "depth_empty":
+            depth[:] = 0.0
+        elif kind == "frame_partial":
+            H, W = depth.shape
+            half = {"top": (slice(0, H // 2), slice(None)), "bottom": (slice(H // 2, H), slice(None)),
+                    "left": (slice(None), slice(0, W // 2)), "right": (slice(None), slice(W // 2, W))}[part]
+            depth[half] = 0.0
         return depth, self.K
 
     def close(self) -> None:
@@ -103,8 +127,13 @@ class RealSenseCamera:
         # coordinates (pixel u's centre at u + 1/2), hence the half-pixel shift
         self.K = np.array([[intr.fx, 0, intr.ppx + 0.5], [0, intr.fy, intr.ppy + 0.5], [0, 0, 1.0]])
 
-    def depth_frame(self) -> tuple[np.ndarray, np.ndarray]:
-        frames = self._pipe.wait_for_frames()
+    def depth_frame(self) -> tuple[np.ndarray | None, np.ndarray]:
+        """``(depth (H, W) in metres, K)``; ``(None, K)`` when no frame arrived in time."""
+        try:
+            frames = self._pipe.wait_for_frames()
+        except RuntimeError as exc:  # librealsense: "Frame didn't arrive within 5000"
+            log.warning("realsense: no depth frame (%s)", exc)
+            return None, self.K
         depth = np.asanyarray(frames.get_depth_frame().get_data()).astype(float) * self._scale
         return depth, self.K
 
@@ -115,23 +144,79 @@ class RealSenseCamera:
 class DepthHeightMapSource:
     """``observe()`` grabs ``frames`` depth images, back-projects each (:func:`depth_to_points`), moves
     the points into the table frame (:func:`transform_points` with ``T_table_cam``) and fuses them
-    (:class:`HeightMapFuser`: crop, per-cell binning, outlier rejection, per-cell Kalman fusion)."""
+    (:class:`HeightMapFuser`: crop, per-cell binning, outlier rejection, per-cell Kalman fusion).
 
-    def __init__(self, camera, grid: Grid, T_table_cam: np.ndarray, frames: int = 3, **fuser_kwargs):
+    Every frame is checked first (:meth:`check_frame`): none at all (``frame_dropped``), no valid
+    depth (``depth_nan`` where it is NaN, else ``depth_empty``), or fewer valid pixels than
+    ``min_valid_fraction`` of the fullest frame seen since :meth:`reset` (``frame_partial``). With
+    ``recover=False`` a bad frame raises :class:`~hardware.faults.SensorFault`; with ``recover=True``
+    it is re-taken, up to ``retakes`` extra frames per observation, and if ``frames`` good frames
+    are still missing the valid pixels of the partial frames are fused too (a :class:`SensorFault`
+    only when not one frame had any). :attr:`last_faults` lists what the last observation met.
+    Good frames are fused exactly as without the check."""
+
+    def __init__(self, camera, grid: Grid, T_table_cam: np.ndarray, frames: int = 3, recover: bool = False,
+                 retakes: int = 3, min_valid_fraction: float = 0.8, **fuser_kwargs):
         if frames < 1:
             raise ValueError(f"backend.camera.frames={frames} must be at least 1")
+        if isinstance(retakes, bool) or not isinstance(retakes, int) or retakes < 0:
+            raise ValueError(f"backend.camera.retakes={retakes!r} must be a non-negative number of frames")
+        if not 0 < min_valid_fraction <= 1:
+            raise ValueError(f"backend.camera.min_valid_fraction={min_valid_fraction!r} must be in (0, 1]")
         self.camera = camera
         self.T_table_cam = np.asarray(T_table_cam, dtype=float)
         self.frames = int(frames)
+        self.recover, self.retakes, self.min_valid_fraction = bool(recover), retakes, float(min_valid_fraction)
         self.fuser = HeightMapFuser(grid, **fuser_kwargs)
+        self._fullest = 0  # valid pixels of the fullest frame since reset
+        self.last_faults: list[dict] = []
+        self.last_recovery: dict = {}
 
     def reset(self) -> None:
         self.fuser.reset()
+        self._fullest = 0
+
+    def check_frame(self, depth) -> str | None:
+        """The fault of one frame (see the class docstring), or ``None`` for a good frame."""
+        if depth is None:
+            return "frame_dropped"
+        valid = int(np.count_nonzero(np.isfinite(depth) & (depth > 0)))
+        if valid == 0:
+            return "depth_nan" if np.isnan(depth).any() else "depth_empty"
+        if valid < self.min_valid_fraction * self._fullest:
+            return "frame_partial"
+        self._fullest = max(self._fullest, valid)
+        return None
 
     def observe(self) -> HeightMap:
-        for _ in range(self.frames):
+        from hardware.faults import SensorFault
+
+        self.last_faults, self.last_recovery = [], {}
+        good, partial, taken = 0, [], 0
+        while good < self.frames and taken < self.frames + (self.retakes if self.recover else 0):
             depth, K = self.camera.depth_frame()
-            self.fuser.update(transform_points(depth_to_points(depth, K), self.T_table_cam))
+            taken += 1
+            kind = self.check_frame(depth)
+            if kind is None:
+                self.fuser.update(transform_points(depth_to_points(depth, K), self.T_table_cam))
+                good += 1
+                continue
+            self.last_faults.append({"kind": kind, "frame": taken})
+            log.warning("depth camera: frame %d of this observation is bad (%s)", taken, kind)
+            if not self.recover:
+                raise SensorFault(kind, f"depth camera fault: {kind} (frame {taken} of this observation); "
+                                        f"backend.on_fault=recover re-takes bad frames")
+            if kind == "frame_partial":
+                partial.append((depth, K))
+        if good < self.frames:
+            if good == 0 and not partial:
+                raise SensorFault(self.last_faults[-1]["kind"], f"depth camera fault: no valid frame in {taken} "
+                                  f"(backend.camera.retakes={self.retakes}): {[f['kind'] for f in self.last_faults]}")
+            for depth, K in partial[:self.frames - good]:  # what is valid of them
+                self.fuser.update(transform_points(depth_to_points(depth, K), self.T_table_cam))
+        if self.last_faults:
+            self.last_recovery = {"frames_taken": taken, "good_frames": good,
+                                  "partial_frames_fused": min(len(partial), self.frames - good)}
         return self.fuser.heightmap()
 
     def close(self) -> None:

@@ -533,6 +533,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
                 with clock("observe"):
                     ckpt.kill_point("sensing", step)
                     before, current = current, ep.world.observe()
+                    info = {**info, **ep.world.observation_info()}
                 t1 = time.perf_counter()
                 ep.planner.observe(before, sweep, current)   # planners that adapt to what they see
                 plan_ms += 1000.0 * (time.perf_counter() - t1)
@@ -575,6 +576,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
             wall_s=time.perf_counter() - t_start,
             **{f"final_{k}": v for k, v in final_grade.items()},
         )
+        summary.update(ep.world.summary_info())
         if error:
             summary["error"] = error
         atomic_save_npz(out / "heightmaps.npz", target=target.heights_m, initial=initial.heights_m,
@@ -591,6 +593,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
         atomic_write_json(out / "failed.json", summary)
         raise WorldError(error)
     atomic_write_json(out / "summary.json", summary)
+    (out / "failed.json").unlink(missing_ok=True)  # an earlier stop this run resumed from
     ckpt.remove(out)  # summary.json is the record now
     return summary
 

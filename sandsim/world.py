@@ -65,6 +65,16 @@ class World(ABC):
         """Continue from a :meth:`state` of a world built with the same settings, instead of
         :meth:`reset` (an interrupted episode resumed from its checkpoint)."""
 
+    def observation_info(self) -> dict:
+        """Step info of the last :meth:`observe` for ``steps.jsonl`` (e.g. the faults a hardware
+        world met and recovered from while sensing); nothing by default."""
+        return {}
+
+    def summary_info(self) -> dict:
+        """What this world adds to the episode's ``summary.json`` (e.g. a hardware world's fault
+        counts); nothing by default."""
+        return {}
+
     def close(self) -> None:
         """Release resources (robot connections, Taichi fields)."""
 

@@ -9,6 +9,8 @@ robot_model: fr3       # conf/robot_model/<name>.yaml: fer (Panda) | fr3
 hostname: null         # the robot's FCI address, e.g. 172.16.0.2 (franky, panda_py)
 realtime: true         # libfranka realtime scheduling (false only for simulated robots)
 dry_run: false         # plan, validate and write trajectories/ without moving
+on_fault: stop         # a robot fault mid-motion or a bad depth frame: stop (failed.json; the same command
+                       # resumes from the last sweep's checkpoint) | recover (robot.recover(), re-take frames)
 sensor: fake           # fake | realsense | replay | sim (the simulator's camera, with fake.world=sim)
 replay_path: null      # replay: a .npy/.npz file or a folder of them
 replay_frame: table    # replay point clouds are in the table or the camera frame
@@ -44,6 +46,8 @@ camera:                      # depth camera: pinhole model + extrinsics (T_table
   noise_m: 0.001             # fake camera only: depth noise
   fps: 30                    # realsense only
   serial: null               # realsense only: pick a device
+  retakes: 3                 # on_fault=recover: bad frames (dropped, NaN, empty, partial) re-taken per observation
+  min_valid_fraction: 0.8    # a frame with fewer valid pixels than this fraction of the fullest one is partial
 fusion:                      # tabletop.sensing.HeightMapFuser
   z_min_m: -0.01
   z_max_m: 0.5
@@ -57,6 +61,13 @@ fake:
   contact_tol_m: 0.002       # blade counts as touching within this of the sweep height
   fault_at_s: null           # inject a fault this far into the next motion (tests)
   fault_kind: reflex         # reflex | connection | robot_error
+  faults:                    # fault injection by the fake robot and camera (hardware.faults.FaultSchedule)
+    at_sweeps: []            # these sweeps (from 1) meet a fault, kinds taken from `kinds` in turn
+    random_rate: 0.0         # and any other sweep with this probability, the kind drawn from `kinds`
+    kinds: [reflex, connection, robot_error, frame_dropped, depth_nan, depth_empty, frame_partial]
+    seed: 0                  # the injector's own generator (per sweep: seed and sweep number)
+    at_fraction: 0.5         # robot faults strike this far through the motion (0..1); null: drawn in [0.1, 0.9]
+    bad_frames: 1            # camera faults spoil this many frames in a row
   seed: 0
 franky:
   waypoint_period_s: 0.01

@@ -16,7 +16,15 @@ Choices (``conf/backend/hardware.yaml``):
 * ``fake.world``: what fake robots sweep — ``push_model`` or ``sim`` (the Taichi simulator, whose
   spatula replays the forward kinematics of the very trajectory that was validated and written to
   ``trajectories/``; ``backend=sim_franka`` is this with the simulator's settings of ``backend=sim``);
-* ``robot_model``: ``fer`` (Panda) or ``fr3`` (``conf/robot_model/``).
+* ``robot_model``: ``fer`` (Panda) or ``fr3`` (``conf/robot_model/``);
+* ``on_fault``: what a robot fault mid-motion or a bad depth frame does (:mod:`hardware.faults`):
+  ``stop`` the episode (``failed.json`` names the fault; the last sweep's checkpoint stays and the
+  same command resumes it) or ``recover`` (:meth:`~hardware.robots.RobotBase.recover`, the next
+  sweep planned from where the arm stopped; a bad frame re-taken up to ``camera.retakes`` times,
+  then what is valid fused). Every fault is a line of the run folder's ``faults.jsonl`` and of its
+  sweep's ``steps.jsonl`` entry (``faults``), and ``summary.json`` counts them;
+* ``fake.faults``: the fake robot's and fake camera's fault injector
+  (:class:`hardware.faults.FaultSchedule`: chosen sweeps, or random ones at a seeded rate).
 
 Cell layout (defaults, documented in the README): the table frame is the workspace frame, the
 robot base sits at ``(0.25, -0.16, -0.25)`` m — centred 0.16 m behind the workspace's near edge,
@@ -40,11 +48,14 @@ from pathlib import Path
 
 import numpy as np
 
+from hardware.errors import RobotFault
 from hardware.timing import DT_S
 from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, Grid, HeightMap, Sweep
 from sandsim.inits import InitialDistribution
 from sandsim.io import atomic_save_npz
 from sandsim.world import World, WorldError
+
+FAULTS_FILE = "faults.jsonl"
 
 __all__ = ["HardwareWorld", "ROBOTS", "SENSORS"]
 
@@ -74,7 +85,8 @@ class HardwareWorld(World):
                  tool_xyz_m=(0.0, 0.0, 0.2), tool_rpy_rad=(0.0, 0.0, 0.0),
                  spatula_width_m: float = DEFAULT_SPATULA_WIDTH_M, geometry: dict | None = None,
                  motion: dict | None = None, camera: dict | None = None, fusion: dict | None = None,
-                 fake: dict | None = None, franky: dict | None = None, sim: dict | None = None, **_ignored):
+                 fake: dict | None = None, franky: dict | None = None, sim: dict | None = None,
+                 on_fault: str = "stop", **_ignored):
         super().__init__(grid, volume_m3)
         from hardware.ik import solve_ik
         from hardware.kinematics import ArmSetup, load_robot_model, pose_matrix
@@ -88,6 +100,11 @@ class HardwareWorld(World):
         if robot == "none" and not dry_run:
             raise ValueError("backend.robot=none: no robot to move; set backend.robot=fake|franky|panda_py "
                              "or backend.dry_run=true")
+        from hardware.faults import POLICIES
+
+        if on_fault not in POLICIES:
+            raise ValueError(f"backend.on_fault={on_fault!r}; choose one of {list(POLICIES)}")
+        self.on_fault = on_fault
         self.dry_run = bool(dry_run)
         self.spatula_width_m = float(spatula_width_m)
         if not self.spatula_width_m > 0:
@@ -139,6 +156,10 @@ class HardwareWorld(World):
 
                 self.scene = PushModelWorld(grid, volume_m3, keep_lateral=bool(fake.get("keep_lateral", True)))
         self.contact_tol_m = float(fake.get("contact_tol_m", 0.002))
+        self.fault_schedule = self._make_fault_schedule(fake.get("faults"), robot, sensor)
+        self.fault_log: list[dict] = []   # every fault of this episode (faults.jsonl)
+        self._step_faults: list[dict] = []
+        self._camera_injection = None
         self.sensor_name = sensor
         self.source = self._make_sensor(sensor, grid, dict(camera or {}), dict(fusion or {}), replay_path,
                                         replay_frame, int(fake.get("seed", 0)))
@@ -162,12 +183,14 @@ class HardwareWorld(World):
             return _SceneObserver(self.scene)
         T_table_cam = pose_matrix(camera.get("xyz_m", (0.25, 0.25, 0.9)), camera.get("rpy_rad", (np.pi, 0.0, 0.0)))
         frames = int(camera.get("frames", 3))
+        checks = {"recover": self.on_fault == "recover", "retakes": camera.get("retakes", 3),
+                  "min_valid_fraction": float(camera.get("min_valid_fraction", 0.8))}
         if sensor == "replay":
             return ReplaySource(replay_path, grid, T_table_cam, replay_frame, **fusion)
         if sensor == "realsense":
             cam = RealSenseCamera(int(camera.get("width_px", 640)), int(camera.get("height_px", 480)),
                                   int(camera.get("fps", 30)), camera.get("serial"))
-            return DepthHeightMapSource(cam, grid, T_table_cam, frames, **fusion)
+            return DepthHeightMapSource(cam, grid, T_table_cam, frames, **checks, **fusion)
         w, h = int(camera.get("width_px", 320)), int(camera.get("height_px", 240))
         fov = float(camera.get("fov_x_rad", np.radians(60.0)))
         for key, value, ok in (("width_px", w, w >= 1), ("height_px", h, h >= 1), ("fov_x_rad", fov, 0 < fov < np.pi)):
@@ -175,7 +198,23 @@ class HardwareWorld(World):
                 raise ValueError(f"backend.camera.{key}={value!r}: need a positive image size and 0 < fov_x_rad < pi")
         K = pinhole_intrinsics(w, h, fov)
         cam = FakeDepthCamera(self.scene.observe, K, T_table_cam, (h, w), float(camera.get("noise_m", 0.001)), seed)
-        return DepthHeightMapSource(cam, grid, T_table_cam, frames, **fusion)
+        return DepthHeightMapSource(cam, grid, T_table_cam, frames, **checks, **fusion)
+
+    @staticmethod
+    def _make_fault_schedule(node, robot: str, sensor: str):
+        """``backend.fake.faults`` (:class:`hardware.faults.FaultSchedule`; ``None``: no injection)."""
+        from hardware.faults import CAMERA_FAULTS, ROBOT_FAULTS, FaultSchedule
+
+        schedule = FaultSchedule.from_config(_plain(node) if node is not None else None)
+        if schedule is None:
+            return None
+        for source, fake, kinds in (("robot", robot, ROBOT_FAULTS), ("camera", sensor, CAMERA_FAULTS)):
+            if source in schedule.sources() and fake != "fake":
+                used = [k for k in schedule.kinds if k in kinds]
+                key = "robot" if source == "robot" else "sensor"
+                raise ValueError(f"backend.fake.faults.kinds={used} are injected by the fake {source}: they need "
+                                 f"backend.{key}=fake (it is {fake})")
+        return schedule
 
     def _make_sim(self, grid, volume_m3, sim: dict):
         """The Taichi simulator as the fake world (``backend.fake.world=sim``): settings are those of
@@ -218,9 +257,61 @@ class HardwareWorld(World):
             log.info("hardware reset: observing the material as laid out in the cell")
         self.source.reset()
         self.sweeps_planned = 0
+        self.fault_log = []
+        if self.fault_schedule is not None:
+            self.fault_schedule.fired.clear()
+        if self.out_dir is not None:
+            (self.out_dir / FAULTS_FILE).unlink(missing_ok=True)
 
     def observe(self) -> HeightMap:
-        return self.source.observe()
+        """The sensed height map. A bad depth frame (:class:`hardware.faults.SensorFault`) stops the
+        episode with ``on_fault=stop``; with ``recover`` the source re-takes it, and the faults it met
+        are recorded (:meth:`observation_info`)."""
+        from hardware.faults import SensorFault
+
+        injected, self._camera_injection = self._camera_injection, None
+        try:
+            hm = self.source.observe()
+        except SensorFault as exc:
+            self._record({"kind": exc.kind, "source": "camera", "recovered": False, "message": str(exc),
+                          "bad_frames": len(getattr(self.source, "last_faults", [])) or 1}, injected)
+            raise
+        met = getattr(self.source, "last_faults", [])
+        if met:
+            self._record({"kind": met[0]["kind"], "source": "camera", "recovered": True,
+                          "bad_frames": len(met), "kinds": [f["kind"] for f in met],
+                          **getattr(self.source, "last_recovery", {})}, injected)
+        return hm
+
+    def observation_info(self) -> dict:
+        """The faults of the last sweep and its observation (``steps.jsonl``'s ``faults``)."""
+        return {"faults": list(self._step_faults)} if self._step_faults else {}
+
+    def summary_info(self) -> dict:
+        """``summary.json``'s ``faults``: how many faults the episode met (resumed runs included),
+        recovered, stopped it, were injected, and per kind."""
+        by_kind: dict[str, int] = {}
+        for f in self.fault_log:
+            by_kind[f["kind"]] = by_kind.get(f["kind"], 0) + 1
+        return {"faults": {"total": len(self.fault_log), "recovered": sum(f["recovered"] for f in self.fault_log),
+                           "stopped": sum(not f["recovered"] for f in self.fault_log),
+                           "injected": sum(f.get("injected", False) for f in self.fault_log),
+                           "by_kind": by_kind, "on_fault": self.on_fault}}
+
+    def _record(self, fault: dict, injection=None) -> None:
+        """Add a fault to the episode's record: ``faults.jsonl`` (fsynced) and this sweep's entry."""
+        import json
+        import os
+
+        rec = {"sweep": self.sweeps_planned, **(injection.to_dict() if injection is not None else {}),
+               **fault, "injected": injection is not None, "policy": self.on_fault}
+        self.fault_log.append(rec)
+        self._step_faults.append(rec)
+        if self.out_dir is not None:
+            with open(self.out_dir / FAULTS_FILE, "a", encoding="utf-8") as f:
+                f.write(json.dumps(rec) + "\n")
+                f.flush()
+                os.fsync(f.fileno())
 
     def state(self) -> dict:
         """The sweep count (trajectory files go on numbering from it) and, with a simulated cell,
@@ -234,12 +325,30 @@ class HardwareWorld(World):
             self.scene.restore(state["scene"])
         self.source.reset()
         self.sweeps_planned = int(state.get("sweeps_planned", 0))
+        self.fault_log = self._read_fault_log()
+        if self.fault_schedule is not None:  # an injected fault does not repeat when its sweep is redone
+            self.fault_schedule.fired = {f["sweep"] for f in self.fault_log if f.get("injected")}
+
+    def _read_fault_log(self) -> list[dict]:
+        import json
+
+        path = None if self.out_dir is None else self.out_dir / FAULTS_FILE
+        if path is None or not path.is_file():
+            return []
+        out = []
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:  # a line cut short by a kill: that write never finished
+                continue
+        return out
 
     def measured_q(self) -> np.ndarray:
         return self.q_park.copy() if self.robot is None else self.robot.measured_q()
 
     def execute(self, sweep: Sweep) -> dict:
         q_meas = self.measured_q()
+        self._step_faults, self._camera_injection = [], None
         planned = self.planner.plan(sweep, q_meas)  # raises PlanningError before any motion
         self.sweeps_planned += 1
         self.last_plan = planned
@@ -256,12 +365,41 @@ class HardwareWorld(World):
         # the measured configuration may have moved while planning: re-check the start
         self.planner.validate(planned, self.robot.measured_q())
         self.last_scene_info = {}
-        result = self.robot.execute(traj)  # RobotFault (a WorldError) stops the episode
-        if self.scene is not None and self.robot_name != "fake":
-            self._follow_motion(result)
-        info["tracking_error_max_rad"] = _tracking_error(result)
+        injection = self.fault_schedule.draw(self.sweeps_planned) if self.fault_schedule is not None else None
+        if injection is not None and injection.source == "robot":
+            self.robot.inject(injection.kind, injection.at_fraction * traj.duration_s)
+        try:
+            result = self.robot.execute(traj)
+        except RobotFault as exc:
+            self._robot_fault(exc, injection if injection is not None and injection.source == "robot" else None)
+            info["completed"] = False  # the motion stopped part way; the next sweep starts from there
+        else:
+            if self.scene is not None and self.robot_name != "fake":
+                self._follow_motion(result)
+            info["tracking_error_max_rad"] = _tracking_error(result)
+        if injection is not None and injection.source == "camera":  # the frames of the next observation
+            self.source.camera.inject(injection.kind, injection.bad_frames, injection.part)
+            self._camera_injection = injection
         info.update({k: v for k, v in self.last_scene_info.items() if k not in info})
+        if self._step_faults:
+            info["faults"] = list(self._step_faults)
         return info
+
+    def _robot_fault(self, exc, injection) -> None:
+        """A robot fault mid-motion: recorded; with ``on_fault=stop`` re-raised (the episode stops),
+        with ``recover`` the robot is recovered (:meth:`~hardware.robots.RobotBase.recover`)."""
+        fault = {"kind": exc.kind or "robot_error", "source": "robot", "message": str(exc)}
+        if self.on_fault == "stop":
+            self._record({**fault, "recovered": False}, injection)
+            raise exc
+        try:
+            self.robot.recover()
+        except Exception as rexc:  # noqa: BLE001 - a recovery that fails stops the episode
+            self._record({**fault, "recovered": False, "recovery_error": f"{type(rexc).__name__}: {rexc}"}, injection)
+            raise RobotFault(f"{exc}; recovery failed: {rexc}", kind=exc.kind) from rexc
+        self._record({**fault, "recovered": True, "stopped_at_q_rad": [float(v) for v in self.robot.measured_q()]},
+                     injection)
+        log.warning("sweep %d: %s; robot recovered, the episode goes on", self.sweeps_planned, exc)
 
     def particles_m(self):
         return self.scene.particles_m() if self.scene is not None else None

@@ -599,15 +599,20 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
 
 
 def _resume_lines(path: Path, lines: int):
-    """``steps.jsonl`` cut back to its first ``lines`` lines (atomically), open for appending."""
+    """``steps.jsonl`` cut back to its first ``lines`` sweep lines and the event lines among them
+    (an earlier resume's ``{"event": "resumed"}``), atomically, open for appending."""
     from sandsim.io import atomic_write_text
 
-    kept = []
+    kept, sweeps = [], 0
     if path.exists():
         with open(path, encoding="utf-8", newline="") as f:
-            kept = f.read().splitlines(keepends=True)[:lines]
-    if len(kept) < lines:
-        raise WorldError(f"{path} holds {len(kept)} of the {lines} sweeps the checkpoint has done")
+            for line in f.read().splitlines(keepends=True):
+                if sweeps == lines:
+                    break
+                kept.append(line)
+                sweeps += not line.startswith('{"event"')
+    if sweeps < lines:
+        raise WorldError(f"{path} holds {sweeps} of the {lines} sweeps the checkpoint has done")
     atomic_write_text(path, "".join(kept))
     return open(path, "a", encoding="utf-8")
 

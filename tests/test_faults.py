@@ -72,6 +72,28 @@ def test_stop_keeps_the_checkpoint_and_the_same_command_resumes(tmp_path, kind):
     assert "faults" not in steps[2]
 
 
+def test_stopped_twice_resumes_twice(tmp_path):
+    cfg = _cfg("sweeps=3", "backend.on_fault=stop", "backend.fake.faults.at_sweeps=[2, 3]",
+               "backend.fake.faults.kinds=[frame_dropped, reflex]")
+    for kind in ("frame_dropped", "reflex"):
+        with pytest.raises(WorldError, match=kind):
+            run(cfg, tmp_path)
+    summary = run(cfg, tmp_path)
+    assert summary["status"] == "finished" and summary["faults"]["stopped"] == 2
+    steps = _lines(tmp_path / "steps.jsonl")  # every sweep's line kept through both resumes
+    assert [s.get("step", s.get("event")) for s in steps] == [1, "resumed", 2, "resumed", 3]
+
+
+def test_a_stop_before_the_first_checkpoint_starts_over_without_the_fault(tmp_path):
+    cfg = _cfg("backend.on_fault=stop", "backend.fake.faults.at_sweeps=[1]", "backend.fake.faults.kinds=[depth_nan]")
+    with pytest.raises(WorldError, match="depth_nan"):
+        run(cfg, tmp_path)
+    assert not (tmp_path / "checkpoint.pkl").exists()  # nothing done yet: the same command starts over
+    summary = run(cfg, tmp_path)
+    assert summary["status"] == "finished" and summary["faults"]["stopped"] == 1 and "resumed" not in summary
+    assert not (tmp_path / "failed.json").exists()
+
+
 def test_too_many_bad_frames_under_recover(tmp_path):
     """Partial frames beyond the re-takes: their valid pixels are fused; dropped ones beyond them
     leave nothing to fuse and stop the episode (which then resumes)."""

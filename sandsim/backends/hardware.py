@@ -257,11 +257,16 @@ class HardwareWorld(World):
             log.info("hardware reset: observing the material as laid out in the cell")
         self.source.reset()
         self.sweeps_planned = 0
-        self.fault_log = []
-        if self.fault_schedule is not None:
-            self.fault_schedule.fired.clear()
-        if self.out_dir is not None:
-            (self.out_dir / FAULTS_FILE).unlink(missing_ok=True)
+        if self.out_dir is not None and (self.out_dir / "failed.json").is_file():
+            # the episode again after it stopped before its first checkpoint: the faults it met stay
+            # in its record, and an injected one is not injected again
+            self._load_fault_history()
+        else:
+            self.fault_log = []
+            if self.fault_schedule is not None:
+                self.fault_schedule.fired.clear()
+            if self.out_dir is not None:
+                (self.out_dir / FAULTS_FILE).unlink(missing_ok=True)
 
     def observe(self) -> HeightMap:
         """The sensed height map. A bad depth frame (:class:`hardware.faults.SensorFault`) stops the
@@ -325,23 +330,23 @@ class HardwareWorld(World):
             self.scene.restore(state["scene"])
         self.source.reset()
         self.sweeps_planned = int(state.get("sweeps_planned", 0))
-        self.fault_log = self._read_fault_log()
-        if self.fault_schedule is not None:  # an injected fault does not repeat when its sweep is redone
-            self.fault_schedule.fired = {f["sweep"] for f in self.fault_log if f.get("injected")}
+        self._load_fault_history()
 
-    def _read_fault_log(self) -> list[dict]:
+    def _load_fault_history(self) -> None:
+        """The faults of the earlier runs of this episode (its run folder's ``faults.jsonl``); an
+        injected one does not repeat when its sweep is redone, as a real fault would not."""
         import json
 
         path = None if self.out_dir is None else self.out_dir / FAULTS_FILE
-        if path is None or not path.is_file():
-            return []
-        out = []
-        for line in path.read_text(encoding="utf-8").splitlines():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:  # a line cut short by a kill: that write never finished
-                continue
-        return out
+        self.fault_log = []
+        if path is not None and path.is_file():
+            for line in path.read_text(encoding="utf-8").splitlines():
+                try:
+                    self.fault_log.append(json.loads(line))
+                except json.JSONDecodeError:  # a line cut short by a kill: that write never finished
+                    continue
+        if self.fault_schedule is not None:
+            self.fault_schedule.fired = {f["sweep"] for f in self.fault_log if f.get("injected")}
 
     def measured_q(self) -> np.ndarray:
         return self.q_park.copy() if self.robot is None else self.robot.measured_q()

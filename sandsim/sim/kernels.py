@@ -907,7 +907,7 @@ def _substep(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
              res: ti.template(), n: ti.i32, na_old: ti.i32, rebuild: ti.i32, resort: ti.i32, radius: ti.f64,
              sleep_steps: ti.i32, prestab: ti.template(), iters: ti.template(), deep: ti.template(), dt: ti.f32,
              g: ti.f32, vcap: ti.f32, damp: ti.f32, v_sleep: ti.f32, ser: ti.template(), light: ti.template(),
-             par: ti.template(), deep_all: ti.template()) -> ti.i32:
+             par: ti.template(), deep_all: ti.template(), rolled: ti.template()) -> ti.i32:
     """The body of :func:`substep` (and of each substep of :func:`substeps`); returns the active
     count after it."""
     # without a rebuild, _rebuild gets no particles and does nothing (its loops have empty ranges):
@@ -924,9 +924,14 @@ def _substep(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
     for it in ti.static(range(prestab)):
         _snapshot(x, q, act, na, light)
         _prestabilise(x, p, q, cnt, nb, nnb, wsh, lams, act, na, prm, sleep_steps, ser, it == 0)
-    for _ in ti.static(range(iters)):
-        _snapshot(p, q, act, na, light)
-        _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps, ser)
+    if ti.static(rolled):  # a loop, not ``iters`` copies: the multi-step kernel compiles much faster
+        for _ in range(iters):
+            _snapshot(p, q, act, na, light)
+            _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps, ser)
+    else:
+        for _ in ti.static(range(iters)):
+            _snapshot(p, q, act, na, light)
+            _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps, ser)
     _snapshot(p, q, act, na, light)
     _friction_pass(x, p, q, cnt, nb, nnb, wsh, lam, lams, flag, act, na, prm, sleep_steps, ser)
     for kd in ti.static(range(deep)):
@@ -975,7 +980,7 @@ def substep(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA, 
     of the rebuild (0 without one), 8 positions finite at the rebuild (1 without one)."""
     _substep(x, p, q, v, xb, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, flag, nb, nnb, wsh, lam,
              lams, count, start, cursor, prm, out, gout, bsum, res, n, na_old, rebuild, resort, radius, sleep_steps,
-             prestab, iters, deep, dt, g, vcap, damp, v_sleep, ser, light, par, deep_all)
+             prestab, iters, deep, dt, g, vcap, damp, v_sleep, ser, light, par, deep_all, False)
 
 
 DA = ti.types.ndarray(dtype=ti.f64, ndim=1)
@@ -1035,7 +1040,7 @@ def substeps(x: V3A, p: V3A, q: V3A, v: V3A, xb: V3A, xa: V3A, cnt: IA, pid: IA,
         na_after = _substep(x, p, q, v, xb, xa, cnt, pid, x2, v2, xa2, cnt2, pid2, cid, perm, order, act, flag, nb,
                             nnb, wsh, lam, lams, count, start, cursor, prm, out, gout, bsum, res, n, na, rebuild,
                             resort, radius, sleep_steps, prestab, iters, deep, dt, g, vcap, damp, v_sleep, True, True,
-                            0, deep_all)
+                            0, deep_all, True)
         done += 1
         force = 0
         woke = ti.cast(res[4], ti.f64)

@@ -586,7 +586,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
             for cb in ep.callbacks:
                 cb.on_end(ep, summary)
         summary["timing_s"] = {**clock.totals, "total": time.perf_counter() - t_start,
-                               **(ep.world.stats() if hasattr(ep.world, "stats") else {})}
+                               **ep.world.stats()}
     if config is not None:
         summary["config"] = config
     if status == "failed":

@@ -70,6 +70,10 @@ class World(ABC):
         world met and recovered from while sensing); nothing by default."""
         return {}
 
+    def stats(self) -> dict:
+        """The world's share of ``summary.json``'s ``timing_s`` (the simulator: launches, kernel time)."""
+        return {}
+
     def summary_info(self) -> dict:
         """What this world adds to the episode's ``summary.json`` (e.g. a hardware world's fault
         counts); nothing by default."""

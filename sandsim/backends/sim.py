@@ -114,8 +114,7 @@ class SimWorld(World):
         rng = np.random.default_rng([int(init.seed), 99])
         scene = self.scene
         try:
-            n = self.material.particles_for_volume(self.volume_m3)
-            pos = scene.spawn_positions(init, n, rng)
+            pos = scene.spawn_positions(init, self.n_particles, rng)
             cache, key, hit = self.pile_cache, None, None
             if cache is not None:
                 from sandsim.sim.runtime import ensure_taichi

@@ -249,14 +249,9 @@ class GranularSolver:
         if pose is None:
             self._S[5] = 0.0
             return
-        x, y, z, yaw = pose
-        px, py, pz, pyaw = prev_pose if prev_pose is not None else pose
         self._S[5] = 1.0
-        self._S[6:11] = (x, y, z, math.cos(yaw), math.sin(yaw))
-        self._S[11:16] = (px, py, pz, math.cos(pyaw), math.sin(pyaw))
         self._T[0:3] = (half_thickness_m, half_width_m, height_m)
-        step = math.dist((x, y, z), (px, py, pz)) + abs(yaw - pyaw) * half_width_m
-        self._T[9] = (step + 0.2 * self.material.radius_m) / max(1, int(self.params.iterations))
+        self._set_tool_row(self.tool_rows([prev_pose if prev_pose is not None else pose, pose], half_width_m)[0])
 
     def set_cylinder(self, centre_m=None, radius_m=0.0, bottom_z_m=0.0):
         """A vertical tube (for lifted-cylinder piles) holding particles above ``bottom_z_m``."""

@@ -85,6 +85,7 @@ nav:
       - "Levelling: report": benchmarks/levelling/report.md
       - "Record: LOOKAHEAD": benchmarks/lookahead/README.md
       - "Record: oracle": benchmarks/oracle/README.md
+      - "Record: planner headroom": benchmarks/headroom/README.md
   - API reference:
       - planners: api/planners.md
       - sandsim.envs: api/envs.md

@@ -13,6 +13,8 @@ The checks (the tests in ``tests/test_sim_physics.py`` call the same functions):
   2004, J. Fluid Mech. 508; Lajeunesse et al. 2004, Phys. Fluids 16);
 * a sweep through a settled pile moves material along its direction and conserves the sensed
   height-map volume within 15 %;
+* the blade at the walls at the default clearances (:func:`wall_checks`): nothing escapes or stays
+  squeezed, and a sweep along a wall carries what stood against it;
 * (all materials) rounded gravel settles flatter than sharp grit.
 """
 
@@ -26,7 +28,7 @@ import numpy as np
 from tabletop.heightmap import Grid, Sweep
 
 __all__ = ["Check", "lifted_cylinder_pile", "pile_checks", "free_fall_check", "column_collapse",
-           "collapse_checks", "sweep_checks", "main"]
+           "collapse_checks", "sweep_checks", "wall_checks", "main"]
 
 G = 9.81
 
@@ -207,6 +209,55 @@ def sweep_checks(material="sand", seed: int = 0) -> list[Check]:
             Check("sweep: height-map volume after / before", ratio, "1 +- 0.15", abs(ratio - 1) <= 0.15)]
 
 
+def wall_checks(material="sand", seed: int = 0, clearance_m: float = 0.002,
+                face_clearance_m: float | None = None, volume_m3: float = 5e-4) -> list[Check]:
+    """The blade at the walls (issue 25), kept ``clearance_m`` off them (``face_clearance_m`` toward a
+    wall its face drives at; :func:`~planners.heightmap.keep_blade_inside`). A uniform layer of
+    ``volume_m3``; a sweep pushes a heap into the ``y = 0`` wall, one runs along that wall, one out of
+    the ``(0, 0)`` corner and one into the ``x = 0.5`` wall. Checks: the particle count is kept, nothing
+    is NaN or leaves the box (the solver stops a run where a grain does), the overlap after settling
+    stays under 5 % of ``d`` (no grain is left squeezed between blade and wall; the same four sweeps
+    with the blade two diameters off every wall leave 2.2 %, a face clearance of 2 mm flings grains
+    out of the box), the sensed volume within
+    15 %, and the along-wall sweep takes at least half of the grains whose centres lie within 12 mm of
+    that wall along the middle of its path (what the heap left against the wall)."""
+    from sandsim.inits import InitialDistribution
+    from sandsim.sim.scene import SpatulaParams
+
+    spatula = SpatulaParams(wall_clearance_m=clearance_m, wall_face_clearance_m=face_clearance_m)
+    scene = _scene(material, spatula=spatula)
+    spawned = scene.spawn(InitialDistribution("uniform", seed=seed), volume_m3, np.random.default_rng([seed, 25]))
+    d = scene.material.diameter_m
+    v0 = scene.heightmap().volume_m3
+    x0, x1, y0, y1 = scene.grid.extent_m
+
+    def in_strip(x):
+        return int(np.sum((x[:, 1] < y0 + 0.012) & (x[:, 0] > x0 + 0.15) & (x[:, 0] < x0 + 0.35)))
+
+    sweeps = [Sweep(np.array([x0 + 0.25, y0 + 0.25]), np.array([x0 + 0.25, y0])),   # a heap into a wall
+              Sweep(np.array([x0 + 0.05, y0]), np.array([x0 + 0.45, y0])),          # along that wall
+              Sweep(np.array([x0, y0]), np.array([x0 + 0.2, y0 + 0.2])),            # out of a corner
+              Sweep(np.array([x0 + 0.25, y0 + 0.25]), np.array([x1, y0 + 0.25]))]   # into a wall
+    lost, counts = 0.0, []
+    for sw in sweeps:
+        counts.append(in_strip(scene.positions()))
+        lost = max(lost, scene.execute_sweep(sw)["lost_volume_m3"])
+    scene.settle(1.0)
+    x = scene.positions()
+    ov = scene.max_overlap_m() / d
+    ratio = scene.heightmap().volume_m3 / v0
+    before, after = counts[1], counts[2]
+    taken = 1.0 - after / before if before else float("nan")
+    tag = f"walls at {1000 * clearance_m:g} mm"
+    return [Check(f"{tag}: particle count conserved", scene.n, f"= {spawned}", scene.n == spawned),
+            Check(f"{tag}: non-finite positions", float((~np.isfinite(x)).sum()), "= 0", bool(np.all(np.isfinite(x)))),
+            Check(f"{tag}: volume outside the box (m^3)", lost, "= 0", lost == 0.0),
+            Check(f"{tag}: max overlap after settling / d", ov, "< 0.05", ov < 0.05),
+            Check(f"{tag}: height-map volume after / before", ratio, "1 +- 0.15", abs(ratio - 1) <= 0.15),
+            Check(f"{tag}: share of the wall strip's grains the along-wall sweep takes", taken, ">= 0.5",
+                  bool(taken >= 0.5), {"before": before, "after": after})]
+
+
 def main(argv=None) -> int:
     args = dict(a.split("=", 1) for a in (argv if argv is not None else sys.argv[1:]) if "=" in a)
     unknown = sorted(set(args) - {"material", "seed", "quick", "arch"})
@@ -237,6 +288,7 @@ def main(argv=None) -> int:
         checks.append(Check("gravel (rounded) flatter than grit (sharp): difference (deg)",
                             angles["grit"] - angles["gravel"], "> 0", angles["grit"] > angles["gravel"]))
     checks += sweep_checks(materials[0], seed)
+    checks += wall_checks(materials[0], seed)
     if not quick:
         checks += collapse_checks(materials[0])
     print("| check | measured | reference | pass |")

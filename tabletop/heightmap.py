@@ -283,7 +283,7 @@ class Sweep:
 
 
 def keep_blade_inside(start_m, end_m, width_m: float, walls_m, keep_off_m: float = 0.0, thickness_m: float = 0.0,
-                      yaw_rad: float | None = None):
+                      yaw_rad: float | None = None, face_keep_off_m: float | None = None):
     """``(start, end)`` moved inside the walls ``walls_m = (x0, x1, y0, y1)`` (metres) so that the blade's
     footprint there keeps ``keep_off_m`` from every wall: each point is clamped coordinate-wise into
     ``[x0 + h_x, x1 - h_x] x [y0 + h_y, y1 - h_y]`` with the footprint's half extents
@@ -291,6 +291,13 @@ def keep_blade_inside(start_m, end_m, width_m: float, walls_m, keep_off_m: float
     ``psi`` (``yaw_rad``, by default that of ``end - start``; ``t``: blade thickness along the sweep, ``w``:
     its width across). Where the walls are closer together than the footprint, the point goes to the
     middle. A sweep along a wall is thus moved away from it, and one near a corner may change direction.
+
+    ``face_keep_off_m`` (``None``: ``keep_off_m``) is the clearance kept instead where the blade's face
+    drives toward a wall: the wall each coordinate of the sweep direction ``n`` runs toward gets the
+    margin ``keep_off_m + |n_k| (face_keep_off_m - keep_off_m)``, so a blade pushing a heap into a
+    wall stops short of it by ``face_keep_off_m`` while one running along a wall, or starting with its
+    back to one, keeps only ``keep_off_m``.
+
     The simulator executes every sweep this way
     (:func:`sandsim.sim.scene.sweep_tool_path`); the sweep model predicts it (:mod:`planners.sweep_model`)."""
     s, e = np.array(start_m, float), np.array(end_m, float)
@@ -299,6 +306,12 @@ def keep_blade_inside(start_m, end_m, width_m: float, walls_m, keep_off_m: float
     half = np.array([c * thickness_m / 2 + sn * width_m / 2, sn * thickness_m / 2 + c * width_m / 2]) + keep_off_m
     lo = np.array([walls_m[0], walls_m[2]]) + half
     hi = np.array([walls_m[1], walls_m[3]]) - half
+    if face_keep_off_m is not None and face_keep_off_m != keep_off_m:
+        extra = np.array([c, sn]) * (face_keep_off_m - keep_off_m)   # toward the wall the face drives at
+        ahead_hi = np.array([math.cos(yaw), math.sin(yaw)]) > 1e-12
+        ahead_lo = np.array([math.cos(yaw), math.sin(yaw)]) < -1e-12
+        hi = np.where(ahead_hi, hi - extra, hi)
+        lo = np.where(ahead_lo, lo + extra, lo)
     mid = (lo + hi) / 2
     lo, hi = np.minimum(lo, mid), np.maximum(hi, mid)  # a workspace narrower than the blade
     return np.clip(s, lo, hi), np.clip(e, lo, hi)

@@ -93,3 +93,26 @@ def test_validation_scenes_use_the_architecture_taichi_runs_on(monkeypatch):
 
     monkeypatch.setattr(runtime, "current_arch", lambda: "vulkan")
     assert V._scene("sand").solver.arch == "vulkan"
+
+
+@pytest.fixture(scope="module")
+def wall_checks():
+    return {c.name: c for c in V.wall_checks("sand", seed=0)}
+
+
+@pytest.mark.parametrize("prefix", ["particle count", "non-finite", "volume outside", "max overlap",
+                                    "height-map volume", "share of the wall strip"])
+def test_blade_at_the_walls(wall_checks, prefix):
+    """At the default clearances (2 mm beside and behind the blade, 1 cm ahead of its face) sweeps into,
+    along and out of the walls keep every grain and carry what stands against a wall."""
+    prefix = f"walls at 2 mm: {prefix}"
+    c = _check(wall_checks, prefix)
+    assert c.passed, c.row()
+
+
+def test_wall_strip_is_out_of_reach_at_two_diameters():
+    """The check can fail: with the blade two diameters off the walls (the clearance before issue 25)
+    the along-wall sweep leaves what stood in the strip."""
+    rows = {c.name: c for c in V.wall_checks("sand", seed=0, clearance_m=0.01, face_clearance_m=0.01)}
+    c = _check(rows, "walls at 10 mm: share of the wall strip")
+    assert not c.passed, c.row()

@@ -30,6 +30,9 @@ spatula:
   approach_m: 0.0
   lift_height_m: 0.01          # travel height above the tallest grain
   settle_s: 0.4                # at most this long to let material settle after a sweep
+  wall_clearance_m: 0.002      # closest the blade comes to a wall beside or behind it, m (null: 2 particle
+                               # diameters, 1 cm, as before issue 25; validated: python -m sandsim.validate)
+  wall_face_clearance_m: null  # ... to a wall its face drives at (a pushed heap needs room), m (null: 2 diameters)
 camera:
   height_m: 0.8                # above the table centre, looking down
   width_px: 320

@@ -48,6 +48,14 @@ class SpatulaParams:
             past its end, along the sweep direction (0: exactly at the start and the end).
         lift_height_m: the blade travels this high above the tallest grain (m).
         settle_s: at most this long to let the material come to rest after a sweep (s).
+        wall_clearance_m: the closest the blade's footprint comes to a wall beside or behind it (m;
+            :func:`~planners.heightmap.keep_blade_inside`); ``None``: two particle diameters (the
+            clearance before issue 25). 2 mm, less than a grain: a grain against the wall is carried
+            along, not squeezed, and no gap is left for a heap's side to spill into
+            (``python -m sandsim.validate``, the wall checks).
+        wall_face_clearance_m: the clearance toward a wall the blade's face drives at (m); ``None``:
+            two particle diameters, the layer a heap pushed into a wall needs (at 2 mm the solver
+            squeezes grains out of the box).
     """
 
     thickness_m: float = 0.005
@@ -58,6 +66,8 @@ class SpatulaParams:
     approach_m: float = 0.0
     lift_height_m: float = 0.01
     settle_s: float = 0.6
+    wall_clearance_m: float | None = 0.002
+    wall_face_clearance_m: float | None = None
 
     def validate(self) -> None:
         for key in ("thickness_m", "height_m", "speed_mps", "vertical_speed_mps"):
@@ -66,9 +76,14 @@ class SpatulaParams:
         for key in ("clearance_m", "approach_m", "lift_height_m", "settle_s"):
             if getattr(self, key) < 0:
                 raise ValueError(f"backend.spatula.{key} must be non-negative, got {getattr(self, key)!r}")
+        for key in ("wall_clearance_m", "wall_face_clearance_m"):
+            value = getattr(self, key)
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"backend.spatula.{key} must be null or non-negative metres, got {value!r}")
 
 
-def sweep_tool_path(sweep: Sweep, spatula: SpatulaParams, top_z_m: float, walls_m=None, keep_off_m: float = 0.0):
+def sweep_tool_path(sweep: Sweep, spatula: SpatulaParams, top_z_m: float, walls_m=None, keep_off_m: float = 0.0,
+                    face_keep_off_m: float | None = None):
     """The spatula path of a straight sweep: lower at the start (the blade's bottom edge to
     ``clearance_m + sweep.blade_height_m`` above the table), move to the end at ``speed_mps``, lift.
     Returns ``(t_s (T,), position_m (T, 3), yaw_rad (T,))``.
@@ -76,14 +91,16 @@ def sweep_tool_path(sweep: Sweep, spatula: SpatulaParams, top_z_m: float, walls_
     With ``walls_m = (x0, x1, y0, y1)`` the start and end are moved inside the walls so that the
     whole blade footprint (``spatula.thickness_m`` along the sweep, ``sweep.width_m`` across,
     at the sweep's yaw) keeps ``keep_off_m`` from every wall: a blade driven into a wall, or run
-    along one with its side beyond it, would crush the grains in between.
+    along one with its side beyond it, would crush the grains in between; ``face_keep_off_m``
+    (``None``: the same) is kept instead toward a wall the blade's face drives at
+    (:func:`~planners.heightmap.keep_blade_inside`).
     """
     d = sweep.direction
     yaw = math.atan2(d[1], d[0])
     s = np.array(sweep.start_m, float) - spatula.approach_m * d
     e = np.array(sweep.end_m, float) + spatula.approach_m * d
     if walls_m is not None:
-        s, e = keep_blade_inside(s, e, sweep.width_m, walls_m, keep_off_m, spatula.thickness_m, yaw)
+        s, e = keep_blade_inside(s, e, sweep.width_m, walls_m, keep_off_m, spatula.thickness_m, yaw, face_keep_off_m)
     z_lo = spatula.clearance_m + sweep.blade_height_m   # a grading sweep holds the blade above the table
     z_hi = max(top_z_m + spatula.lift_height_m, z_lo + 0.01)
     t_down = (z_hi - z_lo) / spatula.vertical_speed_mps
@@ -352,13 +369,27 @@ class Scene:
         if self.n:
             top = float(self.solver.positions(spawn_order=False)[:, 2].max() + self.material.radius_m)
         walls = self.grid.extent_m if self.walls else None
-        t, pos, yaw = sweep_tool_path(sweep, self.spatula, top, walls,
-                                      keep_off_m=2 * self.material.diameter_m)
+        t, pos, yaw = sweep_tool_path(sweep, self.spatula, top, walls, keep_off_m=self.wall_clearance_m,
+                                      face_keep_off_m=self.wall_face_clearance_m)
         self._width_m = sweep.width_m
         try:
             return self.execute_tool_path(t, pos, yaw, settle)
         finally:
             self._width_m = DEFAULT_SPATULA_WIDTH_M
+
+    @property
+    def wall_clearance_m(self) -> float:
+        """The closest the blade's footprint comes to a wall beside or behind it, m
+        (``spatula.wall_clearance_m``; ``None``: two particle diameters)."""
+        c = self.spatula.wall_clearance_m
+        return 2 * self.material.diameter_m if c is None else float(c)
+
+    @property
+    def wall_face_clearance_m(self) -> float:
+        """The closest the blade's face comes to a wall it drives at, m (``spatula.wall_face_clearance_m``,
+        by default two particle diameters)."""
+        c = self.spatula.wall_face_clearance_m
+        return 2 * self.material.diameter_m if c is None else float(c)
 
     def lost_volume_m3(self) -> float:
         """Bulk volume (m^3) of the particles outside the grid's rectangle."""

@@ -1,0 +1,97 @@
+"""Planner variants tried in the headroom study (issue 25), built around a configured OURS.
+
+``python benchmarks/headroom/trace.py OUT.jsonl --variant NAME[:k=v,...] -- <overrides>`` runs one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planners.ours import OursPlanner
+from planners.walls import along_walls, executed, wall_hugging
+
+
+class WallOurs(OursPlanner):
+    """OURS whose candidates are scored as executed (kept ``clearance_m`` off the walls) plus
+    wall-hugging variants within ``snap_m``."""
+
+    def __init__(self, base: OursPlanner, clearance_m=0.002, face_m=0.01, snap_m=0.03, hug=True, execd=True,
+                 along=False, min_along=0.9):
+        self.__dict__.update(base.__dict__)
+        self.clearance_m, self.face_m, self.snap_m, self.hug, self.execd = clearance_m, face_m, snap_m, hug, execd
+        self.along, self.min_along = along, min_along
+
+    def candidates(self, plan, delta_min, rng, workspace_m=None):
+        s, e = super().candidates(plan, delta_min, rng, workspace_m)
+        walls = workspace_m
+        if self.along:
+            s, e = along_walls(s, e, self.width_m, walls, self.snap_m, self.clearance_m, self.min_along)
+        if self.hug:
+            hs, he = wall_hugging(s, e, self.width_m, walls, self.snap_m, self.clearance_m)
+            s, e = np.concatenate([s, hs]), np.concatenate([e, he])
+        if self.execd:
+            s, e = executed(s, e, self.width_m, walls, self.clearance_m, self.face_m)
+        return s, e
+
+
+class _Reweighted:
+    """A transport plan whose edges are sampled by ``mass * length`` (their share of W1)."""
+
+    def __init__(self, plan):
+        self._plan = plan
+        self.mass = plan.mass * plan.edge_lengths_m
+
+    def __getattr__(self, name):
+        return getattr(self._plan, name)
+
+
+class CostOurs(WallOurs):
+    """WallOurs with the edges sampled in proportion to their share of the transport cost."""
+
+    def candidates(self, plan, delta_min, rng, workspace_m=None):
+        return super().candidates(_Reweighted(plan), delta_min, rng, workspace_m)
+
+
+class EarlyModel:
+    """A configured LOOKAHEAD that trusts its model fully (``margin_mm=0``) for its first ``k`` sweeps,
+    then plans as ``after``: ``"auto"`` (LOOKAHEAD's own margin) or ``"ours"`` (its OURS alone)."""
+
+    def __init__(self, base, k=3, after="ours"):
+        self.base, self.k, self.after, self.calls = base, int(k), after, 0
+
+    def __getattr__(self, name):
+        return getattr(self.base, name)
+
+    def __call__(self, current, target, rng=None):
+        self.calls += 1
+        if self.calls <= self.k:
+            self.base.margin_mm = 0.0
+            return self.base(current, target, rng)
+        self.base.margin_mm = "auto"
+        if self.after == "ours":
+            return self.base.ours(current, target, rng)
+        return self.base(current, target, rng)
+
+    def observe(self, before, sweep, after):
+        self.base.observe(before, sweep, after)
+
+
+def make(spec: str, base):
+    name, _, args = spec.partition(":")
+    kw = {}
+    for item in filter(None, args.split(",")):
+        k, v = item.split("=")
+        if v.lower() in ("true", "false"):
+            kw[k] = v.lower() == "true"
+        else:
+            try:
+                kw[k] = float(v)
+            except ValueError:
+                kw[k] = v
+    if name == "wall":
+        return WallOurs(base, **kw)
+    if name == "early":
+        return EarlyModel(base, k=kw.get("k", 3), after=kw.get("after", "ours"))
+    if name == "cost":
+        return CostOurs(base, **kw)
+    raise SystemExit(f"variants: unknown variant {name!r}")

@@ -159,6 +159,9 @@ def check_config(cfg: DictConfig) -> None:
     for key, node in (cfg.get("callbacks") or {}).items():
         if isinstance(node, DictConfig):
             _check_types(node, f"callbacks.{key}")
+        elif node:  # +callbacks.x=1: a callback is a group with a _target_ (a false value is none)
+            raise ConfigError(f"callbacks.{key}={node!r} must be a group of settings with a _target_ "
+                              f"(callbacks.{key}._target_=...), or null")
 
 
 def build(cfg: DictConfig) -> Episode:

@@ -443,6 +443,17 @@ def test_a_planner_policy_refuses_numbers_that_are_not_finite():
         PlannerPolicy("ours", n_samples=2.5)
 
 
+def test_a_callback_that_is_no_group_is_refused_in_one_line():
+    """``+callbacks.x=1`` (drawn once the fuzzing drew other keys) was a traceback from Hydra's instantiate."""
+    from sandsim.cli_checks import compose_command_line
+    from sandsim.episode import ConfigError, check_config
+
+    cfg, msg = compose_command_line(["+task=gather", "+callbacks.x=1"])
+    assert msg is None
+    with pytest.raises(ConfigError, match=r"callbacks\.x=1 must be a group of settings with a _target_"):
+        check_config(cfg)
+
+
 # -- the shipped configuration -------------------------------------------------------------------------
 
 def test_no_shipped_config_needs_a_number_that_is_not_finite():

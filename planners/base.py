@@ -7,12 +7,26 @@ current map already equals the target (rather than inventing a sweep) and
 ``planner.last_info`` holds diagnostics for logging (candidates, scores, the transport plan).
 Sweeps are clamped into the reachable workspace; when nothing of positive length is left the
 planner raises :class:`NoReachableSweep`.
+
+What a planner declares, beside planning (a new planner overrides what applies to it):
+
+* :meth:`Planner.set_task`: how the task executes its sweeps (grading, and the blade height rule);
+  the episode calls it once, right after building the planner;
+* :meth:`Planner.observe`: every executed sweep with the maps before and after it (planners that adapt);
+* :meth:`Planner.ot_problems`: the transport problems one step solves (the episode's memory check);
+* :meth:`Planner.result_irrelevant_keys` and :meth:`Planner.resolved_config`: which of its settings
+  cannot change a task's result, and its config node as it reads it on a given grid (``solver: auto``
+  resolved, older layouts of the node in the current one); :func:`sandsim.config_compare.comparable_config`
+  asks them when it decides whether two runs are the same run.
 """
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
+from planners.ot import resolve_solver
 from tabletop.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, HeightMap, Sweep
 
 __all__ = ["Planner", "TargetReached", "PlannerError", "NoReachableSweep", "LENGTH_TOL_M"]
@@ -49,13 +63,17 @@ class Planner:
 
     name = "planner"
     #: True while the sweeps it plans are executed as grading sweeps (the blade held at the target
-    #: surface, :attr:`planners.heightmap.Sweep.blade_height_m`); the episode sets it from the task
+    #: surface, :attr:`planners.heightmap.Sweep.blade_height_m`); set by :meth:`set_task` from the task
     #: (``+task=level``, :attr:`sandsim.tasks.Task.grades`). Planners may score sweeps differently then.
     grading: bool = False
     #: While grading, the blade height rule of the task, ``blade_for(sweep, target) -> metres``
-    #: (:meth:`sandsim.tasks.Task.blade_height_m`); the episode sets it with :attr:`grading`, so a
-    #: planner can predict a grading sweep as it will be executed. ``None`` otherwise.
+    #: (:meth:`sandsim.tasks.Task.blade_height_m`), set by :meth:`set_task`, so a planner can predict a
+    #: grading sweep as it will be executed. ``None`` otherwise.
     blade_for = None
+    #: The settings of the planner's config node that name a transport solver of
+    #: :func:`planners.ot.transport_plan` (key paths inside the node, e.g. ``("solver",)``):
+    #: :meth:`resolved_config` replaces ``auto`` there by the solver it resolves to.
+    solver_keys: tuple[tuple[str, ...], ...] = ()
 
     def __init__(self, name: str | None = None, width_m: float = DEFAULT_SPATULA_WIDTH_M,
                  workspace_m=None, match_tol: float = 1e-9):
@@ -90,6 +108,48 @@ class Planner:
 
     def _plan(self, current: HeightMap, target: HeightMap, rng: np.random.Generator) -> Sweep:
         raise NotImplementedError
+
+    def set_task(self, grading: bool, blade_for=None) -> None:
+        """How the task executes the sweeps this planner plans; the episode calls it once, after
+        building the planner (:func:`sandsim.episode.build`), and so should any other caller that
+        runs a task's sweeps (a planner is not grading until told).
+
+        Args:
+            grading: the task executes every sweep as a grading sweep, the blade held at the target
+                surface (``+task=level``; :attr:`sandsim.tasks.Task.grades`). Sets :attr:`grading`.
+            blade_for: the task's blade height rule ``blade_for(sweep, target) -> metres``
+                (:meth:`sandsim.tasks.Task.blade_height_m`), kept as :attr:`blade_for` while grading
+                and ignored otherwise.
+
+        Planners built on another planner (LOOKAHEAD on OURS) pass it on."""
+        self.grading = bool(grading)
+        self.blade_for = blade_for if self.grading else None
+
+    @classmethod
+    def result_irrelevant_keys(cls, grading: bool) -> tuple[tuple[str, ...], ...]:
+        """The settings of this planner's config node that cannot change the result of a task that
+        grades (``grading=True``, ``+task=level``) or shapes (``False``), as key paths inside the node
+        (``("alpha_minus_grade",)``, ``("ours", "name")``). :func:`sandsim.config_compare.comparable_config`
+        leaves them out, so a run made before one of them existed is the same run. None here."""
+        return ()
+
+    @classmethod
+    def resolved_config(cls, node: dict, n_cells: int | None) -> dict:
+        """This planner's config node (a plain dict, as ``summary.json`` stores it) as the planner reads
+        it on a grid of ``n_cells`` cells (``None``: unknown): a copy, with ``auto`` at every
+        :attr:`solver_keys` path replaced by the solver it resolves to (:func:`planners.ot.resolve_solver`:
+        POT up to 50 x 50 cells, so runs stored with ``solver: pot`` there are the same runs). A planner
+        whose node changed its layout also maps older layouts to the current one here."""
+        node = copy.deepcopy(node)
+        if n_cells is None:
+            return node
+        for path in cls.solver_keys:
+            parent = node
+            for key in path[:-1]:
+                parent = parent.get(key) if isinstance(parent, dict) else None
+            if isinstance(parent, dict) and parent.get(path[-1]) == "auto":
+                parent[path[-1]] = resolve_solver("auto", n_cells)
+        return node
 
     def observe(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> None:
         """Called by the episode after every executed ``sweep`` with the observed maps before and

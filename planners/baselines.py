@@ -21,6 +21,7 @@ class MaxOTPlanner(Planner):
     """MAX-OT: sweep along the largest non-trivial transport edge."""
 
     name = "max_ot"
+    solver_keys = (("solver",),)
 
     def __init__(self, solver: str = DEFAULT_SOLVER, **kw):
         super().__init__(**kw)

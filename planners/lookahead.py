@@ -81,6 +81,7 @@ class LookaheadPlanner(Planner):
     """
 
     name = "lookahead"
+    solver_keys = (("solver",),)
 
     def __init__(self, n_candidates: int = 40, n_excess_candidates: int = 10, horizon: int = 1, beam: int = 4,
                  margin_mm="auto", adaptive: bool = True, memory: int = 20, prior: dict | None = None,

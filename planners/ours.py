@@ -154,6 +154,10 @@ class OursPlanner(Planner):
     """
 
     name = "ours"
+    solver_keys = (("solver",),)
+    #: the settings that act only while the sweeps grade (``+task=level``): on a shaping task they
+    #: cannot change the result (:meth:`result_irrelevant_keys`)
+    GRADING_ONLY = ("alpha_minus_grade", "carry_through", "carry_margin_m")
 
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = DEFAULT_SOLVER,
@@ -199,6 +203,11 @@ class OursPlanner(Planner):
 
     def ot_problems(self) -> list[tuple[str, str]]:
         return [(self.solver, self.ot_mode)]
+
+    @classmethod
+    def result_irrelevant_keys(cls, grading: bool) -> tuple[tuple[str, ...], ...]:
+        """The grading-only settings (:attr:`GRADING_ONLY`) on a task that does not grade."""
+        return () if grading else tuple((k,) for k in cls.GRADING_ONLY)
 
     def candidates(self, plan, delta_min: float, rng: np.random.Generator,
                    workspace_m=None) -> tuple[np.ndarray, np.ndarray]:

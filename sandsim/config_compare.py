@@ -2,17 +2,20 @@
 
 Used to recognise a finished run of the same configuration (:mod:`sandsim.orchestration`'s resume),
 a checkpoint of the same episode (:mod:`sandsim.checkpoint`), and the runs a report may put side by
-side (:mod:`sandsim.report`). Imports nothing of the episode or the orchestration.
+side (:mod:`sandsim.report`). Imports nothing of the episode or the orchestration. What of the
+planner's settings decides a result the planner says itself (:meth:`planners.base.Planner.resolved_config`,
+:meth:`planners.base.Planner.result_irrelevant_keys`).
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 
+from planners.base import Planner
 from planners.heightmap import Grid
-from planners.ot import resolve_solver
 
-__all__ = ["NON_RESULT_KEYS", "METRIC_ONLY_KEYS", "GRADING_ONLY_KEYS", "comparable_config", "config_differences"]
+__all__ = ["NON_RESULT_KEYS", "METRIC_ONLY_KEYS", "comparable_config", "config_differences", "planner_class"]
 
 #: top-level config keys that do not change an episode's result (ignored when comparing runs)
 NON_RESULT_KEYS = ("callbacks", "progress", "resume", "rerun", "checkpoint")
@@ -22,14 +25,25 @@ NON_RESULT_KEYS = ("callbacks", "progress", "resume", "rerun", "checkpoint")
 #: is the same run)
 METRIC_ONLY_KEYS = (("metrics", "grade_tolerance_m"),)
 
-#: planner settings that act only while the sweeps grade (a task with ``blade: grade``,
-#: ``+task=level``): left out for every other task, where they cannot change the result, so a shaping
-#: run made before one of them existed is the same run
-GRADING_ONLY_KEYS = (("planner", "alpha_minus_grade"), ("planner", "carry_through"), ("planner", "carry_margin_m"))
+
+def planner_class(node: dict) -> type[Planner]:
+    """The planner class a config node's ``_target_`` names; :class:`~planners.base.Planner` when it
+    names none, does not import here, or is no planner."""
+    module, _, name = str(node.get("_target_", "")).rpartition(".")
+    try:
+        klass = getattr(importlib.import_module(module), name)
+    except Exception:  # noqa: BLE001 - a planner from elsewhere: compared setting by setting
+        return Planner
+    return klass if isinstance(klass, type) and issubclass(klass, Planner) else Planner
 
 
 def comparable_config(config: dict) -> dict:
-    """The part of a resolved config that decides an episode's result (JSON-normalised)."""
+    """The part of a resolved config that decides an episode's result (JSON-normalised). The planner's
+    node is as the planner reads it on this grid (:meth:`~planners.base.Planner.resolved_config`:
+    ``solver: auto`` is the solver it resolves to, POT up to 50 x 50, so runs stored with ``solver: pot``
+    there are the same runs), without the settings it says cannot change this task's result
+    (:meth:`~planners.base.Planner.result_irrelevant_keys`; a task grades when ``task.blade`` is
+    ``grade``, ``+task=level``), so a run made before one of them existed is the same run."""
     c = json.loads(json.dumps(config, default=str))
     for k in NON_RESULT_KEYS:
         c.pop(k, None)
@@ -37,21 +51,21 @@ def comparable_config(config: dict) -> dict:
         if isinstance(c.get(group), dict):
             c[group].pop(key, None)
     planner = c.get("planner")
-    if isinstance(planner, dict) and planner.get("solver") == "auto":
-        # solver=auto is the solver it resolves to on this grid (planners.ot.resolve_solver): POT up
-        # to 50 x 50, so runs stored with solver=pot there are the same runs
+    if isinstance(planner, dict):
         ws = c.get("workspace") if isinstance(c.get("workspace"), dict) else {}
         try:
             n_cells = Grid.for_workspace(tuple(ws["size_m"]), float(ws["resolution_m"])).n_cells
         except (KeyError, TypeError, ValueError):
             n_cells = None
-        if n_cells is not None:
-            planner["solver"] = resolve_solver("auto", n_cells)
-    task = c.get("task")
-    if not (isinstance(task, dict) and task.get("blade") == "grade"):
-        for group, key in GRADING_ONLY_KEYS:
-            if isinstance(c.get(group), dict):
-                c[group].pop(key, None)
+        klass = planner_class(planner)
+        planner = c["planner"] = klass.resolved_config(planner, n_cells)
+        task = c.get("task")
+        for path in klass.result_irrelevant_keys(isinstance(task, dict) and task.get("blade") == "grade"):
+            parent = planner
+            for key in path[:-1]:
+                parent = parent.get(key) if isinstance(parent, dict) else None
+            if isinstance(parent, dict):
+                parent.pop(path[-1], None)
     return c
 
 

@@ -200,8 +200,8 @@ def build(cfg: DictConfig) -> Episode:
     except ValueError as exc:
         raise ConfigError(f"task: {exc}") from None
     planner = _built(_instantiate(cfg.planner, "planner"), Planner, "planner")
-    planner.grading = bool(getattr(task, "grades", False))  # the task holds the blade at its surface
-    planner.blade_for = task.blade_height_m if planner.grading else None
+    # the task's blade rule: a grading task holds the blade at its surface (Planner.set_task)
+    planner.set_task(bool(getattr(task, "grades", False)), task.blade_height_m)
     try:  # a map too large for the memory its transport problems need (sandsim.limits)
         check_memory(grid, size, resolution, planner)
     except ValueError as exc:

@@ -26,7 +26,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from sandsim.config_compare import (GRADING_ONLY_KEYS, METRIC_ONLY_KEYS, NON_RESULT_KEYS,  # noqa: F401
+from sandsim.config_compare import (METRIC_ONLY_KEYS, NON_RESULT_KEYS,  # noqa: F401
                                     comparable_config, config_differences)
 from sandsim.io import atomic_write_json
 

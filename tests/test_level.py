@@ -205,7 +205,7 @@ def test_ours_carries_a_grading_sweep_on_while_the_predicted_error_falls():
 
     def planner(**kw):
         p = OursPlanner(back_offsets_m=[0.0], **kw)
-        p.grading, p.blade_for = True, task.blade_height_m
+        p.set_task(True, task.blade_height_m)
         return p
 
     def sq_error(sweep):

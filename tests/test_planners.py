@@ -326,3 +326,26 @@ def test_benchmark_scripts_run(tmp_path, capsys):
     assert out.exists() and "| sep2_blob1 | 30 | max_ot |" in capsys.readouterr().out
     assert mods["bench_planner"].main(["--sizes", "10", "--repeats", "1", "--set", "back_offsets_m=0,0.1"]) == 0
     assert "OURS step (back_offsets_m=0,0.1)" in capsys.readouterr().out
+
+
+def test_a_planner_declares_its_task_and_what_of_its_config_decides_a_result():
+    """Planner.set_task is how a planner learns the task's blade rule; result_irrelevant_keys and
+    resolved_config say which of its settings cannot change a task's result and what solver=auto is."""
+    from planners import Planner
+
+    p = OursPlanner()
+    assert not p.grading and p.blade_for is None
+    rule = lambda sweep, target: 0.004  # noqa: E731
+    p.set_task(True, rule)
+    assert p.grading and p.blade_for is rule
+    p.set_task(False, rule)                            # a shaping task: no blade rule
+    assert not p.grading and p.blade_for is None
+    assert Planner.result_irrelevant_keys(False) == () and OursPlanner.result_irrelevant_keys(True) == ()
+    assert OursPlanner.result_irrelevant_keys(False) == (("alpha_minus_grade",), ("carry_through",),
+                                                         ("carry_margin_m",))
+    node = {"_target_": "planners.OursPlanner", "solver": "auto"}
+    assert OursPlanner.resolved_config(node, 625)["solver"] == "pot" and node["solver"] == "auto"  # a copy
+    assert OursPlanner.resolved_config(node, 101 * 100)["solver"] == "stencil"
+    assert OursPlanner.resolved_config(node, None)["solver"] == "auto"
+    assert MaxOTPlanner.resolved_config({"solver": "auto"}, 625) == {"solver": "pot"}
+    assert Planner.resolved_config({"solver": "auto"}, 625) == {"solver": "auto"}   # declares no solver key

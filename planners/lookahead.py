@@ -7,13 +7,17 @@ others, predicts the next height map of each with the adaptive :class:`~planners
 returns the candidate with the lowest predicted value ``W1(h~_pred, h~_T) + trap(h~_pred)``
 (:func:`planners.metrics.emd_mm`; ``trap`` below).
 
-Candidates, per call:
+LOOKAHEAD is built on an :class:`~planners.ours.OursPlanner` (``ours``; in the config the node
+``planner.ours``, which is ``planner=ours``'s config, conf/planner/ours.yaml): its candidates, proxy
+score, blade width and workspace are that OURS's (:meth:`OursPlanner.candidate_set
+<planners.ours.OursPlanner.candidate_set>`, :meth:`~planners.ours.OursPlanner.proxy_scores`,
+:meth:`~planners.ours.OursPlanner.back_offsets`). Candidates, per call:
 
 1. OURS's: ``n_samples`` edges sampled from ``T*`` (``ot_mode``), ends every ``delta_refine_m``,
    starts backed off by ``back_offsets_m``; the ``n_candidates`` with the highest ``g(T, a)``;
 2. ``n_excess_candidates`` DIFF-MAP-style pairs: a start drawn from the excess map
    ``max(h~_S - h~_T, 0)``, an end from the lack map ``max(h~_T - h~_S, 0)``, each also with its start
-   backed off along the pair's direction by ``back_offsets_m`` (cut at the workspace).
+   backed off along the pair's direction by OURS's ``back_offsets_m`` (cut at the workspace).
 
 ``trap`` prices what a sweep is predicted to pile against the walls, where a blade cannot follow:
 ``trap_weight * sum_{i in B} (h~_pred,i - h~_i)^+ * D_i`` (mm), over the cells ``B`` within
@@ -32,20 +36,24 @@ the candidates of their predicted map, and the first sweep of the best pair is r
 receding horizon; about ``beam + 1`` times the cost of ``horizon=1``).
 
 It learns only from the height maps it observes, never from material parameters. On a grading
-task (:attr:`~planners.base.Planner.grading`, ``+task=level``) the proxy score uses OURS's
-``alpha_minus_grade``; the sweep model still predicts a blade at the table (it has no blade height).
+task (:meth:`~planners.base.Planner.set_task`, ``+task=level``) the proxy score uses OURS's
+``alpha_minus_grade``, and the chosen sweep is carried on as OURS carries its own when OURS's
+``carry_through`` is on (:meth:`~planners.ours.OursPlanner.carried`; ``planner=lookahead`` sets
+``planner.ours.carry_through: false``, its behaviour since it exists); the sweep model still predicts a
+blade at the table (it has no blade height).
 """
 
 from __future__ import annotations
 
+import copy
+import inspect
 from collections import deque
 
 import numpy as np
 
 from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner
 from planners.metrics import emd_mm
-from planners.ot import DEFAULT_SOLVER, transport_plan
-from planners.ours import OursPlanner, score_sweeps
+from planners.ours import OursPlanner
 from planners.sweep_model import DEFAULT_GRID, WEDGE_GRID, SweepModel, SweepModelParams
 from tabletop.heightmap import HeightMap, Sweep
 
@@ -54,11 +62,27 @@ __all__ = ["LookaheadPlanner"]
 #: ``planner.heap``: the sweep model's fitted grid (where a sweep's arriving load lands)
 HEAPS = {"ahead": DEFAULT_GRID, "wedge": WEDGE_GRID}
 
+#: OURS's settings, which LOOKAHEAD's config node held flat (``planner.n_samples``) before they moved
+#: into ``planner.ours``: a stored run of that layout is read as the same run (:meth:`LookaheadPlanner.resolved_config`)
+FLAT_OURS_KEYS = ("alpha_plus", "alpha_minus", "n_samples", "delta_refine_m", "delta_min_m", "ot_mode",
+                  "back_offsets_m", "solver", "width_m")
+
+
+def _ours_settings() -> list[str]:
+    """The settings of an :class:`OursPlanner` (its constructor's and :class:`Planner`'s)."""
+    names = []
+    for klass in (OursPlanner, Planner):
+        names += [p for p in inspect.signature(klass.__init__).parameters if p not in ("self", "kw", "name")]
+    return names
+
 
 class LookaheadPlanner(Planner):
     """Model-predictive next-best sweep (see the module docstring).
 
     Args:
+        ours: the OURS whose candidates it starts from (its settings, blade width and workspace are
+            LOOKAHEAD's too); default ``OursPlanner()``, the paper's. ``planner=lookahead`` builds it from
+            ``planner.ours`` (conf/planner/ours.yaml, with ``carry_through: false``).
         n_candidates: OURS candidates kept (highest proxy score first).
         n_excess_candidates: excess-to-lack candidate pairs drawn per call.
         horizon: 1 (greedy on the predicted EMD) or 2 (two-step receding horizon).
@@ -69,27 +93,35 @@ class LookaheadPlanner(Planner):
         memory: observed sweeps the fit uses.
         prior: the sweep model's parameters before any observation (a dict of
             :class:`~planners.sweep_model.SweepModelParams` fields; ``None``: its default prior).
-        alpha_plus: OURS's candidate generation (:class:`~planners.ours.OursPlanner`), with
-            ``alpha_minus``, ``n_samples``, ``delta_refine_m``, ``delta_min_m``, ``ot_mode``,
-            ``back_offsets_m`` and ``solver``.
         wall_band_m: cells whose centre lies this close to the grid's edge count as against a wall (m).
         trap_weight: weight of the wall-band term ``trap`` (0: off; the value is the plain predicted EMD).
         heap: where the model puts a sweep's arriving load: ``"ahead"``, at the end line or ``ahead_m``
             (0 or 0.02 m, fitted) beyond it (:data:`~planners.sweep_model.DEFAULT_GRID`); ``"wedge"``, at
             the end line or as the wedge a blade pushes (fitted;
             :data:`~planners.sweep_model.WEDGE_GRID`). 600 parameter sets either way.
+        name, match_tol: as :class:`~planners.base.Planner`.
+
+    OURS's settings go with ``ours`` (``planner.ours.n_samples``); one given here instead
+    (``n_samples=...``, ``planner.n_samples``) is refused with a :class:`ValueError` naming its key.
     """
 
     name = "lookahead"
-    solver_keys = (("solver",),)
+    solver_keys = (("ours", "solver"),)
 
-    def __init__(self, n_candidates: int = 40, n_excess_candidates: int = 10, horizon: int = 1, beam: int = 4,
-                 margin_mm="auto", adaptive: bool = True, memory: int = 20, prior: dict | None = None,
-                 alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
-                 delta_refine_m: float = 0.02, delta_min_m: float | None = 0.03, ot_mode: str = "excess",
-                 back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32), solver: str = DEFAULT_SOLVER, wall_band_m: float = 0.02,
-                 trap_weight: float = 10.0, heap: str = "ahead", **kw):
-        super().__init__(**kw)
+    def __init__(self, ours: OursPlanner | None = None, n_candidates: int = 40, n_excess_candidates: int = 10,
+                 horizon: int = 1, beam: int = 4, margin_mm="auto", adaptive: bool = True, memory: int = 20,
+                 prior: dict | None = None, wall_band_m: float = 0.02, trap_weight: float = 10.0,
+                 heap: str = "ahead", name: str | None = None, match_tol: float = 1e-9, **moved):
+        for key in moved:
+            if key in _ours_settings():
+                raise ValueError(f"planner.{key} is a setting of LOOKAHEAD's OURS: set planner.ours.{key} "
+                                 f"(LookaheadPlanner(ours=OursPlanner({key}=...)))")
+            raise TypeError(f"LookaheadPlanner.__init__() got an unexpected keyword argument '{key}'")
+        ours = OursPlanner() if ours is None else ours
+        if not isinstance(ours, OursPlanner):
+            raise ValueError(f"planner.ours must be an OURS planner (planners.OursPlanner), got {type(ours).__name__}")
+        super().__init__(name=name, width_m=ours.width_m, workspace_m=ours.workspace_m, match_tol=match_tol)
+        self.ours = ours
         for key, value in (("wall_band_m", wall_band_m), ("trap_weight", trap_weight)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"planner.{key} must be a non-negative number, got {value!r}")
@@ -113,10 +145,6 @@ class LookaheadPlanner(Planner):
                              f"{', '.join(SweepModelParams.__dataclass_fields__)}") from None
         self.n_candidates, self.n_excess_candidates = int(n_candidates), int(n_excess_candidates)
         self.horizon, self.beam = int(horizon), int(beam)
-        self.ours = OursPlanner(alpha_plus=alpha_plus, alpha_minus=alpha_minus, n_samples=n_samples,
-                                delta_refine_m=delta_refine_m, delta_min_m=delta_min_m, solver=solver,
-                                ot_mode=ot_mode, back_offsets_m=back_offsets_m, width_m=self.width_m,
-                                workspace_m=self.workspace_m)
         if not isinstance(heap, str) or heap not in HEAPS:
             raise ValueError(f"planner.heap must be one of {', '.join(HEAPS)}, got {heap!r}")
         self.heap = heap
@@ -128,6 +156,26 @@ class LookaheadPlanner(Planner):
     def ot_problems(self) -> list[tuple[str, str]]:
         # OURS's plan, and the predicted maps' EMD (planners.metrics.emd_mm: POT on the excess maps)
         return [*self.ours.ot_problems(), ("pot", "excess")]
+
+    def set_task(self, grading: bool, blade_for=None) -> None:
+        """As :meth:`Planner.set_task`, for LOOKAHEAD and its OURS."""
+        super().set_task(grading, blade_for)
+        self.ours.set_task(grading, blade_for)
+
+    @classmethod
+    def result_irrelevant_keys(cls, grading: bool) -> tuple[tuple[str, ...], ...]:
+        """Its OURS's name, and its OURS's (:meth:`OursPlanner.result_irrelevant_keys`) under ``ours``."""
+        return (("ours", "name"), *(("ours", *k) for k in OursPlanner.result_irrelevant_keys(grading)))
+
+    @classmethod
+    def resolved_config(cls, node: dict, n_cells: int | None) -> dict:
+        """As :meth:`Planner.resolved_config` (``ours.solver: auto`` resolved); a node of the layout
+        before ``planner.ours`` (OURS's settings flat in LOOKAHEAD's node, :data:`FLAT_OURS_KEYS`) is
+        read with them under ``ours``, the OURS that layout built."""
+        node = copy.deepcopy(node)
+        if "ours" not in node and any(k in node for k in FLAT_OURS_KEYS):
+            node["ours"] = {"_target_": "planners.OursPlanner", **{k: node.pop(k) for k in FLAT_OURS_KEYS if k in node}}
+        return super().resolved_config(node, n_cells)
 
     def observe(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> None:
         """Record the model's error on one executed sweep, then fit it to what was observed."""
@@ -172,10 +220,11 @@ class LookaheadPlanner(Planner):
                           "predicted_emd_mm": predicted_emd, "trap_mm": trap_mm, "value_mm": first_value,
                           "best": best, "margin_mm": margin,
                           "model": self.model.describe()}
-        return Sweep(starts[best], ends[best], self.width_m,
-                     meta={"predicted_emd_mm": float(predicted_emd[best]), "trap_mm": float(trap_mm[best]),
-                           "n_candidates": int(len(starts)),
-                           "model": self.model.describe()})
+        sweep = Sweep(starts[best], ends[best], self.width_m,
+                      meta={"predicted_emd_mm": float(predicted_emd[best]), "trap_mm": float(trap_mm[best]),
+                            "n_candidates": int(len(starts)),
+                            "model": self.model.describe()})
+        return self.ours.carried(sweep, current, target)
 
     def _trap_cost(self, current: HeightMap, target: HeightMap):
         """``trap(pred)``, mm: ``trap_weight * sum_{i in B} (p~_i - c~_i)^+ * D_i``, the new share of the
@@ -208,18 +257,12 @@ class LookaheadPlanner(Planner):
     def _candidates(self, current: HeightMap, target: HeightMap, rng: np.random.Generator):
         """``(starts (C, 2), ends (C, 2), proxy scores (C,), n_ours)``: OURS's ``n_ours`` best (highest
         proxy score first), then the excess-to-lack pairs."""
-        ours = self.ours
-        plan = transport_plan(current, target, solver=ours.solver, mode=ours.ot_mode)
-        delta_min = current.resolution_m if ours.delta_min_m is None else ours.delta_min_m
-        workspace = self.workspace_for(current)
-        try:
-            s, e = ours.candidates(plan, delta_min, rng, workspace)
-        except NoReachableSweep:
-            s, e = np.zeros((0, 2)), np.zeros((0, 2))
+        sampled = self.ours.candidate_set(current, target, rng, score=False)   # OURS's, unscored
+        delta_min, workspace = sampled.delta_min_m, self.workspace_for(current)
         s2, e2 = self._excess_pairs(current, target, rng, workspace, delta_min)
-        starts = self.clip_points(np.concatenate([s, s2]), current)
-        ends = self.clip_points(np.concatenate([e, e2]), current)
-        from_ours = np.arange(len(starts)) < len(s)
+        starts = self.clip_points(np.concatenate([sampled.starts_m, s2]), current)
+        ends = self.clip_points(np.concatenate([sampled.ends_m, e2]), current)
+        from_ours = np.arange(len(starts)) < len(sampled)
         keep = np.linalg.norm(ends - starts, axis=1) > max(delta_min - LENGTH_TOL_M, LENGTH_TOL_M)
         starts, ends, from_ours = starts[keep], ends[keep], from_ours[keep]
         if len(starts) == 0:
@@ -227,8 +270,7 @@ class LookaheadPlanner(Planner):
         _, first = np.unique(np.round(np.hstack([starts, ends]), 9), axis=0, return_index=True)
         order = np.sort(first)                                   # distinct sweeps, first occurrence kept
         starts, ends, from_ours = starts[order], ends[order], from_ours[order]
-        proxy = score_sweeps(starts, ends, self.width_m, plan.src_xy_m, plan.tgt_xy_m, plan.mass,
-                             ours.alpha_plus, ours.alpha_minus_grade if self.grading else ours.alpha_minus)
+        proxy = self.ours.proxy_scores(starts, ends, sampled.plan)   # against every edge of T*
         idx = np.flatnonzero(from_ours)
         top = idx[np.argsort(-proxy[idx], kind="stable")[: self.n_candidates]]
         chosen = np.concatenate([top, np.flatnonzero(~from_ours)])
@@ -251,7 +293,7 @@ class LookaheadPlanner(Planner):
             if length < delta_min:
                 continue
             u = (x1 - x0) / length
-            for back in self.ours._backs(x0, u, workspace):
+            for back in self.ours.back_offsets(x0, u, workspace):
                 starts.append(x0 - back * u)
                 ends.append(x1)
         if not starts:

@@ -43,14 +43,16 @@ also collects the material lying behind the sampled cell. The paper's candidate 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner, TargetReached
 from planners.heightmap import HeightMap, Sweep
-from planners.ot import DEFAULT_SOLVER, check_solver, transport_plan
+from planners.ot import DEFAULT_SOLVER, TransportPlan, check_solver, transport_plan
 from planners.push_model import grade_with_rest
 
-__all__ = ["OursPlanner", "score_sweeps", "DENSE_SCORE_MAX_PAIRS", "CARRY_STEPS_MAX"]
+__all__ = ["OursPlanner", "CandidateSet", "score_sweeps", "DENSE_SCORE_MAX_PAIRS", "CARRY_STEPS_MAX"]
 
 #: The most extensions :meth:`OursPlanner.carry_through` tries beyond ``k = 0`` (spaced more widely
 #: than a cell when the workspace boundary lies further away).
@@ -125,6 +127,27 @@ def _ray_length_m(x0: np.ndarray, u: np.ndarray, workspace_m) -> float:
         elif u[k] < -1e-12:
             t_max = min(t_max, (lo - x0[k]) / u[k])
     return max(float(t_max), 0.0)
+
+
+@dataclass(frozen=True)
+class CandidateSet:
+    """OURS's candidate sweeps for one planning step (:meth:`OursPlanner.candidate_set`).
+
+    Attributes:
+        starts_m, ends_m: ``(C, 2)`` candidate sweep starts and ends, metres.
+        plan: the transport map ``T*`` they were sampled from.
+        delta_min_m: the shortest sweep considered on this map (``delta_min_m``, or one cell), metres.
+        scores: ``(C,)`` proxy scores ``g(T, a)``; ``None`` for a set not scored yet.
+    """
+
+    starts_m: np.ndarray
+    ends_m: np.ndarray
+    plan: TransportPlan
+    delta_min_m: float
+    scores: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return int(self.starts_m.shape[0])
 
 
 class OursPlanner(Planner):
@@ -209,6 +232,52 @@ class OursPlanner(Planner):
         """The grading-only settings (:attr:`GRADING_ONLY`) on a task that does not grade."""
         return () if grading else tuple((k,) for k in cls.GRADING_ONLY)
 
+    @property
+    def overshoot_weight(self) -> float:
+        """The ``alpha_minus`` of the proxy score now: ``alpha_minus_grade`` while grading."""
+        return self.alpha_minus_grade if self.grading else self.alpha_minus
+
+    def proxy_scores(self, starts_m: np.ndarray, ends_m: np.ndarray, plan: TransportPlan, edges=None) -> np.ndarray:
+        """``g(T, a)`` (:func:`score_sweeps`) of the sweeps ``starts_m``, ``ends_m`` (``(C, 2)``, this
+        planner's blade width) against the edges of ``plan``, weighted with ``alpha_plus`` and
+        :attr:`overshoot_weight`. ``edges`` (an index or mask) keeps only some edges: those left out
+        must lie outside every candidate's footprint (they add 0)."""
+        src, tgt, mass = plan.src_xy_m, plan.tgt_xy_m, plan.mass
+        if edges is not None:
+            src, tgt, mass = src[edges], tgt[edges], mass[edges]
+        return score_sweeps(starts_m, ends_m, self.width_m, src, tgt, mass, self.alpha_plus, self.overshoot_weight)
+
+    def candidate_set(self, current: HeightMap, target: HeightMap, rng: np.random.Generator,
+                      score: bool = True) -> CandidateSet:
+        """OURS's candidates for one step (steps 1-3 of the module docstring): the transport map
+        ``T* = OT(h~_S, h~_T)``, ``L`` edges sampled from it, their ends every ``delta_refine_m``, their
+        starts backed off by ``back_offsets_m`` (:meth:`candidates`), and, with ``score=True``, the
+        sweeps clamped into the workspace and scored (:meth:`proxy_scores`).
+
+        ``score=False`` returns the sweeps as sampled, unscored: for a planner that adds candidates
+        of its own before scoring them all (LOOKAHEAD). Draws ``rng`` as one OURS step does. Raises
+        :class:`~planners.base.TargetReached` when every transport edge is shorter than
+        ``delta_min``, :class:`~planners.base.NoReachableSweep` when no scored sweep lies in the
+        workspace."""
+        plan = transport_plan(current, target, solver=self.solver, mode=self.ot_mode)
+        delta_min = current.resolution_m if self.delta_min_m is None else self.delta_min_m
+        starts, ends = self.candidates(plan, delta_min, rng, self.workspace_for(current))
+        if not score:
+            return CandidateSet(starts, ends, plan, delta_min)
+        if self.workspace_m is not None:  # score exactly the sweeps that can be executed
+            starts, ends = self.clip_points(starts, current), self.clip_points(ends, current)
+            keep = np.linalg.norm(ends - starts, axis=1) > LENGTH_TOL_M
+            if not keep.any():
+                raise NoReachableSweep(f"ours: no candidate sweep lies in the workspace {self.workspace_m}")
+            starts, ends = starts[keep], ends[keep]
+        # Only edges whose source lies in some candidate's patch contribute to g(T, a): drop those
+        # outside the candidates' bounding box (grown by half a blade) before the C x E scoring.
+        pad = self.width_m / 2 + 1e-6
+        lo = np.minimum(starts.min(axis=0), ends.min(axis=0)) - pad
+        hi = np.maximum(starts.max(axis=0), ends.max(axis=0)) + pad
+        near = np.all((plan.src_xy_m >= lo) & (plan.src_xy_m <= hi), axis=1)
+        return CandidateSet(starts, ends, plan, delta_min, self.proxy_scores(starts, ends, plan, near))
+
     def candidates(self, plan, delta_min: float, rng: np.random.Generator,
                    workspace_m=None) -> tuple[np.ndarray, np.ndarray]:
         """Sampled candidate sweeps ``(starts (C, 2), ends (C, 2))`` from the transport plan.
@@ -228,47 +297,37 @@ class OursPlanner(Planner):
             d = np.arange(self.delta_refine_m, length, self.delta_refine_m)
             d = np.append(d[(d >= delta_min - LENGTH_TOL_M) & (d < length - LENGTH_TOL_M)], length)
             u = (x1 - x0) / length
-            for back in self._backs(x0, u, workspace_m):
+            for back in self.back_offsets(x0, u, workspace_m):
                 starts.append(np.broadcast_to(x0 - back * u, (d.size, 2)))
                 ends.append(x0 + d[:, None] * u)
         return np.concatenate(starts), np.concatenate(ends)
 
-    def _backs(self, x0: np.ndarray, u: np.ndarray, workspace_m) -> list[float]:
-        """The distinct back-off distances for a start ``x0`` and unit direction ``u``, each cut where
-        the ray ``x0 - t u`` leaves the workspace."""
+    def back_offsets(self, x0: np.ndarray, u: np.ndarray, workspace_m) -> list[float]:
+        """The distinct back-off distances (``back_offsets_m``, metres, ascending) for a start ``x0``
+        and unit direction ``u``, each cut where the ray ``x0 - t u`` leaves the workspace
+        ``(x_min, x_max, y_min, y_max)`` (needed only when ``back_offsets_m`` holds a positive distance)."""
         if self.back_offsets_m == (0.0,):
             return [0.0]
         if workspace_m is None:
-            raise ValueError("OursPlanner.candidates: back_offsets_m needs the workspace bounds")
+            raise ValueError("OursPlanner.back_offsets: back_offsets_m needs the workspace bounds")
         t_max = _ray_length_m(x0, -u, workspace_m)
         return sorted({min(b, t_max) for b in self.back_offsets_m})
 
     def _plan(self, current: HeightMap, target: HeightMap, rng: np.random.Generator) -> Sweep:
-        plan = transport_plan(current, target, solver=self.solver, mode=self.ot_mode)
-        delta_min = current.resolution_m if self.delta_min_m is None else self.delta_min_m
-        starts, ends = self.candidates(plan, delta_min, rng, self.workspace_for(current))
-        if self.workspace_m is not None:  # score exactly the sweeps that can be executed
-            starts, ends = self.clip_points(starts, current), self.clip_points(ends, current)
-            keep = np.linalg.norm(ends - starts, axis=1) > LENGTH_TOL_M
-            if not keep.any():
-                raise NoReachableSweep(f"ours: no candidate sweep lies in the workspace {self.workspace_m}")
-            starts, ends = starts[keep], ends[keep]
-        # Only edges whose source lies in some candidate's patch contribute to g(T, a): drop those
-        # outside the candidates' bounding box (grown by half a blade) before the C x E scoring.
-        pad = self.width_m / 2 + 1e-6
-        lo = np.minimum(starts.min(axis=0), ends.min(axis=0)) - pad
-        hi = np.maximum(starts.max(axis=0), ends.max(axis=0)) + pad
-        near = np.all((plan.src_xy_m >= lo) & (plan.src_xy_m <= hi), axis=1)
-        scores = score_sweeps(starts, ends, self.width_m, plan.src_xy_m[near], plan.tgt_xy_m[near], plan.mass[near],
-                              self.alpha_plus, self.alpha_minus_grade if self.grading else self.alpha_minus)
+        cands = self.candidate_set(current, target, rng)
+        scores = cands.scores
         best = int(np.argmax(scores))
-        start, end = starts[best], ends[best]
-        self.last_info = {"plan": plan, "candidate_starts_m": starts, "candidate_ends_m": ends,
+        self.last_info = {"plan": cands.plan, "candidate_starts_m": cands.starts_m, "candidate_ends_m": cands.ends_m,
                           "scores": scores, "best": best}
         meta = {"score": float(scores[best]), "n_candidates": int(scores.size)}
-        sweep = Sweep(start, end, self.width_m, meta=meta)
+        return self.carried(Sweep(cands.starts_m[best], cands.ends_m[best], self.width_m, meta=meta), current, target)
+
+    def carried(self, sweep: Sweep, current: HeightMap, target: HeightMap) -> Sweep:
+        """``sweep`` as this planner executes it: carried on (:meth:`carry_through`) while grading
+        with ``carry_through`` on and the task's blade rule known (:meth:`~planners.base.Planner.set_task`),
+        else unchanged."""
         if self.grading and self.carry_through_on and self.blade_for is not None:
-            sweep = self.carry_through(sweep, current, target)
+            return self.carry_through(sweep, current, target)
         return sweep
 
     def carry_through(self, sweep: Sweep, current: HeightMap, target: HeightMap) -> Sweep:

@@ -352,8 +352,11 @@ def _unknown_key(overrides: list[str], key: str, search: ConfigSearch, given: st
         return (f"unknown setting '{key}': no {root} is chosen, so there is no '{parent}' to set; choose one with "
                 f"+{root}=<name> ({', '.join(search.options(root))})")
     where = f"'{parent}'" if parent else "the root config"
-    return (f"unknown setting '{key}': {where} has no key '{leaf}'. Valid keys there: {', '.join(map(str, valid))}. "
-            f"(To add a new key on purpose, write +{key}=...)")
+    nested = [f"{key.rpartition('.')[0] + '.' if parent else ''}{k}.{leaf}" for k in valid
+              if isinstance(node, DictConfig) and isinstance(node.get(k), DictConfig) and leaf in node[k]]
+    moved = f"; it is {' or '.join(nested)} (write {nested[0]}=...)" if nested else ""
+    return (f"unknown setting '{key}': {where} has no key '{leaf}'{moved}. Valid keys there: "
+            f"{', '.join(map(str, valid))}. (To add a new key on purpose, write +{key}=...)")
 
 
 def _key(override: str) -> str:

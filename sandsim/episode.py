@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -92,10 +93,13 @@ def _instantiate(node, what: str, **kwargs):
         cause = exc  # the constructor's own error: the first one in the chain not raised by Hydra
         while cause.__cause__ is not None and type(cause).__module__.startswith(("hydra.", "omegaconf.")):
             cause = cause.__cause__
+        where, inner = _failed_node(exc, node, what)
         if isinstance(cause, TypeError) and "unexpected keyword argument" in str(cause):
-            raise ConfigError(_not_a_setting(what, cause, _parameters(node))) from None
+            raise ConfigError(_not_a_setting(where, cause, _parameters(inner))) from None
         if isinstance(cause, (ValueError, TypeError, FileNotFoundError)):
-            raise ConfigError(f"{what}: {cause}") from None
+            # a nested node's constructor names its keys as top-level ones: name them where they are
+            text = str(cause) if where == what else re.sub(rf"\b{re.escape(what)}\.", f"{where}.", str(cause))
+            raise ConfigError(f"{where}: {text}") from None
         if isinstance(cause, (ImportError, AttributeError)) and "Error locating target" in str(exc):
             while (cause.__cause__ or cause.__context__) is not None:  # the import's own error
                 cause = cause.__cause__ or cause.__context__
@@ -104,10 +108,18 @@ def _instantiate(node, what: str, **kwargs):
         raise
 
 
+def _failed_node(exc: Exception, node, what: str):
+    """``(key, node)`` of the config node whose constructor raised ``exc``: ``(what, node)``, or a node
+    nested in it (``planner.ours``, a planner built on another one), named by Hydra's ``full_key``."""
+    m = re.search(r"full_key: (\S+)", str(exc))
+    if not (m and m.group(1).startswith(f"{what}.") and isinstance(node, DictConfig)):
+        return what, node
+    inner = OmegaConf.select(node, m.group(1)[len(what) + 1:])
+    return (m.group(1), inner) if isinstance(inner, DictConfig) else (what, node)
+
+
 def _not_a_setting(what: str, exc: TypeError, valid: list[str]) -> str:
     """The message for a constructor's "unexpected keyword argument" (a key added with ``+``)."""
-    import re
-
     m = re.search(r"unexpected keyword argument '(\w+)'", str(exc))
     key = f"{what}.{m.group(1)}" if m else what
     return f"{key} is not a setting of {what} ({exc}); valid settings: {', '.join(valid)}"
@@ -313,7 +325,8 @@ def _check_settings(cfg: DictConfig, key: str = "") -> None:
 def _check_types(node: DictConfig, what: str, klass: type | None = None) -> None:
     """Refuse a setting of ``node`` whose value is not of the type the constructor of ``klass`` (by
     default the node's ``_target_``) declares for it, where that is a number, an integer or a bool
-    (optionally null); other settings are left to the constructor."""
+    (optionally null); other settings are left to the constructor. A nested node with a ``_target_``
+    of its own (``planner.ours``) is checked against its constructor."""
     if klass is None:
         import importlib
 
@@ -326,6 +339,9 @@ def _check_types(node: DictConfig, what: str, klass: type | None = None) -> None
             return
     declared = _declared_types(klass)
     for key in node:
+        if isinstance(node[key], DictConfig) and "_target_" in node[key] and not str(key).startswith("_"):
+            _check_types(node[key], f"{what}.{key}")
+            continue
         kinds = declared.get(key)
         if kinds is None or str(key).startswith("_"):
             continue

@@ -8,6 +8,15 @@ from planners.heightmap import keep_blade_inside
 from planners.sweep_model import DEFAULT_GRID, WEDGE_GRID, SweepModel, SweepModelParams, relax
 
 GRID = Grid.for_workspace()
+CONF = __import__("pathlib").Path(__file__).resolve().parent.parent / "conf"
+
+
+def shipped_ours(**settings) -> OursPlanner:
+    """planner=ours's OURS (conf/planner/ours.yaml), the one planner=lookahead is built on."""
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    return instantiate(OmegaConf.merge(OmegaConf.load(CONF / "planner" / "ours.yaml"), settings))
 
 
 def _blobs(rng, n=3):
@@ -103,7 +112,7 @@ def _disagreeing_case():
 def test_lookahead_picks_the_lowest_predicted_emd_where_the_proxy_score_disagrees():
     cur, tgt = _disagreeing_case()
     prior = dict(residue_m=0.0, spill_per_m=5.0, repose_deg=33.0)
-    p = LookaheadPlanner(n_excess_candidates=0, adaptive=False, prior=prior, margin_mm=0.0)
+    p = LookaheadPlanner(shipped_ours(), n_excess_candidates=0, adaptive=False, prior=prior, margin_mm=0.0)
     sweep = p(cur, tgt, np.random.default_rng(0))
     info = p.last_info
     proxy_best, chosen = int(np.argmax(info["scores"])), info["best"]
@@ -117,18 +126,17 @@ def test_lookahead_picks_the_lowest_predicted_emd_where_the_proxy_score_disagree
     assert info["predicted_emd_mm"][chosen] < info["predicted_emd_mm"][proxy_best] - 10.0
     np.testing.assert_allclose(sweep.start_m, info["candidate_starts_m"][chosen])
     # OURS, seeded alike, sweeps its proxy-best candidate instead
-    ours = OursPlanner(delta_min_m=0.03, ot_mode="excess", back_offsets_m=(0.0, 0.04, 0.08, 0.16, 0.32))
-    o = ours(cur, tgt, np.random.default_rng(0))
+    o = shipped_ours()(cur, tgt, np.random.default_rng(0))
     np.testing.assert_allclose(o.end_m, info["candidate_ends_m"][proxy_best])
 
 
 def test_margin_keeps_the_proxy_best_sweep_unless_the_predicted_gain_exceeds_it():
     cur, tgt = _disagreeing_case()
     prior = dict(residue_m=0.0, spill_per_m=5.0, repose_deg=33.0)
-    big = LookaheadPlanner(n_excess_candidates=0, adaptive=False, prior=prior, margin_mm=1000.0)
+    big = LookaheadPlanner(shipped_ours(), n_excess_candidates=0, adaptive=False, prior=prior, margin_mm=1000.0)
     big(cur, tgt, np.random.default_rng(0))
     assert big.last_info["best"] == int(np.argmax(big.last_info["scores"])) == 0
-    auto = LookaheadPlanner(n_excess_candidates=0, adaptive=False, prior=prior)
+    auto = LookaheadPlanner(shipped_ours(), n_excess_candidates=0, adaptive=False, prior=prior)
     assert auto.margin == 0.0                        # no executed sweep seen yet
     sweep = auto(cur, tgt, np.random.default_rng(0))
     after = auto.model.predict(cur, sweep)           # a world that behaves like the model: error 0
@@ -153,7 +161,7 @@ def test_lookahead_is_deterministic_and_horizon_two_plans():
     ({"horizon": 3}, "planner.horizon"), ({"beam": 0}, "planner.beam"), ({"memory": 0}, "planner.memory"),
     ({"adaptive": "yes"}, "planner.adaptive"), ({"prior": {"stickiness": 1}}, "planner.prior"),
     ({"prior": {"residue_m": -0.001}}, "residue_m"), ({"prior": {"repose_deg": 0}}, "repose_deg"),
-    ({"n_candidates": 2.5}, "planner.n_candidates"), ({"ot_mode": "half"}, "mode"),
+    ({"n_candidates": 2.5}, "planner.n_candidates"), ({"ours": {"n_samples": 5}}, "planner.ours"),
     ({"margin_mm": -1}, "planner.margin_mm"), ({"margin_mm": "big"}, "planner.margin_mm"),
     ({"trap_weight": -1}, "planner.trap_weight"), ({"wall_band_m": "wide"}, "planner.wall_band_m"),
     ({"prior": {"wall_keep": 2.0}}, "wall_keep"), ({"prior": {"spill_out_m": -0.01}}, "spill_out_m"),
@@ -163,6 +171,91 @@ def test_lookahead_is_deterministic_and_horizon_two_plans():
 def test_bad_options_name_the_setting(kwargs, setting):
     with pytest.raises(ValueError, match=setting.replace(".", r"\.")):
         LookaheadPlanner(**kwargs)
+
+
+@pytest.mark.parametrize("key", ["n_samples", "ot_mode", "alpha_minus", "back_offsets_m", "solver", "width_m"])
+def test_ourss_settings_go_with_its_ours_and_a_flat_one_names_the_new_key(key):
+    with pytest.raises(ValueError, match=rf"planner\.{key} is a setting of LOOKAHEAD's OURS: set planner\.ours\.{key}"):
+        LookaheadPlanner(**{key: 1})
+    with pytest.raises(TypeError, match="unexpected keyword argument 'nosuch'"):
+        LookaheadPlanner(nosuch=1)
+    with pytest.raises(ValueError, match="mode"):
+        LookaheadPlanner(OursPlanner(ot_mode="half"))
+
+
+def test_lookahead_takes_its_candidates_blade_and_workspace_from_its_ours():
+    cur, tgt = _disagreeing_case()
+    ours = shipped_ours(width_m=0.05, n_samples=4)
+    p = LookaheadPlanner(ours, n_excess_candidates=0, adaptive=False, margin_mm=1000.0)
+    assert p.ours is ours and p.width_m == 0.05 and p.workspace_m is None
+    sweep = p(cur, tgt, np.random.default_rng(3))
+    # OURS's candidate set for the same draws: LOOKAHEAD keeps its n_candidates best, proxy-best first
+    cands = ours.candidate_set(cur, tgt, np.random.default_rng(3), score=False)
+    scored = ours.candidate_set(cur, tgt, np.random.default_rng(3))
+    assert len(cands) == len(scored) and cands.scores is None and scored.scores.shape == (len(scored),)
+    best = int(np.argmax(scored.scores))
+    np.testing.assert_allclose([sweep.start_m, sweep.end_m], [scored.starts_m[best], scored.ends_m[best]])
+    assert sweep.width_m == 0.05 and p.last_info["scores"][0] == pytest.approx(scored.scores[best], rel=1e-12)
+    assert ours(cur, tgt, np.random.default_rng(3)) == Sweep(scored.starts_m[best], scored.ends_m[best], 0.05,
+                                                            meta={"score": float(scored.scores[best]),
+                                                                  "n_candidates": len(scored)})
+    ws = (0.05, 0.45, 0.05, 0.45)
+    assert LookaheadPlanner(OursPlanner(workspace_m=ws)).workspace_m == ws
+
+
+def test_set_task_reaches_lookaheads_ours_and_its_carry_through_is_ourss():
+    """The task's blade rule reaches LOOKAHEAD's OURS (its proxy weight); LOOKAHEAD's chosen grading
+    sweep is carried on exactly when its OURS carries its own (planner=lookahead: off)."""
+    from sandsim.tasks import Level
+
+    grid = Grid.for_workspace((0.5, 0.5), 0.02)
+    h = np.full(grid.shape, 0.004)
+    h[3:5, 10:14] = 0.02
+    h[5:15, 10:14] = 0.0
+    h *= 0.004 * grid.n_cells / h.sum()
+    cur, task = HeightMap(h, grid), Level()
+    tgt = task.target(cur, np.random.default_rng(0))
+    plans = {}
+    for carry in (False, True):
+        p = LookaheadPlanner(shipped_ours(carry_through=carry, back_offsets_m=[0.0]), n_excess_candidates=0,
+                             adaptive=False, margin_mm=1000.0)
+        p.set_task(True, task.blade_height_m)
+        assert p.grading and p.ours.grading and p.ours.blade_for == task.blade_height_m
+        assert p.ours.overshoot_weight == p.ours.alpha_minus_grade
+        plans[carry] = p(cur, tgt, np.random.default_rng(0))
+    assert "carried_m" not in plans[False].meta and plans[True].meta["carried_m"] > 0
+    np.testing.assert_array_equal(plans[False].start_m, plans[True].start_m)
+    p.set_task(False, task.blade_height_m)
+    assert not p.grading and not p.ours.grading and p.blade_for is None and p.ours.blade_for is None
+
+
+def test_the_config_builds_lookahead_on_planner_ours_and_refuses_the_flat_keys_naming_the_new_one():
+    from sandsim.cli_checks import compose_command_line
+    from sandsim.episode import build, check_config
+
+    cfg, msg = compose_command_line(["+task=gather", "planner=lookahead", "backend=push_model",
+                                     "planner.ours.n_samples=7"])
+    assert msg is None
+    ours_yaml = __import__("omegaconf").OmegaConf.load(CONF / "planner" / "ours.yaml")
+    assert {k: v for k, v in cfg.planner.ours.items() if k not in ("n_samples", "carry_through")} == \
+        {k: v for k, v in ours_yaml.items() if k not in ("n_samples", "carry_through")}   # one set of defaults
+    assert cfg.planner.ours.carry_through is False
+    ep = build(cfg)
+    assert isinstance(ep.planner.ours, OursPlanner) and ep.planner.ours.n_samples == 7 and ep.planner.width_m == 0.07
+    for key in ("n_samples", "width_m", "solver"):
+        _, msg = compose_command_line(["+task=gather", "planner=lookahead", f"planner.{key}=1"])
+        assert f"it is planner.ours.{key} (write planner.ours.{key}=...)" in msg and "\n" not in msg
+    cfg, msg = compose_command_line(["+task=gather", "planner=lookahead", "planner@planner.ours=ours_paper"])
+    assert msg is None and cfg.planner.ours.name == "ours_paper" and cfg.planner.ours.ot_mode == "full"
+    from sandsim.episode import ConfigError
+
+    for override, needle in (("planner.ours.n_samples=2.5", "planner.ours.n_samples=2.5 must be an integer"),
+                             ("planner.ours.n_samples=0", "planner.ours.n_samples must be at least 1"),
+                             ("+planner.ours.nosuch=1", "planner.ours.nosuch is not a setting of planner.ours")):
+        cfg, _ = compose_command_line(["+task=gather", "planner=lookahead", "backend=push_model", override])
+        with pytest.raises(ConfigError, match=needle.replace(".", r"\.")):
+            check_config(cfg)
+            build(cfg)
 
 
 def test_the_episode_shows_every_executed_sweep_to_the_planner(tmp_path):

@@ -507,6 +507,35 @@ def test_resume_accepts_shaping_runs_made_before_the_grading_only_planner_settin
     assert config_differences(*stored_and_current(["+task=level", "task.blade=table"])) == []
 
 
+def test_a_lookahead_run_stored_before_planner_ours_is_the_same_run():
+    """LOOKAHEAD held OURS's settings flat in its node (planner.n_samples) before planner.ours: such a
+    shaping run (issue 12's study) is the same run; the planner says so itself (resolved_config), and
+    its OURS's solver=auto, name and grading-only settings compare as OURS's do."""
+    from planners.lookahead import FLAT_OURS_KEYS
+    from sandsim.orchestration import comparable_config, config_differences
+
+    def stored_and_current(overrides, solver="auto"):
+        current = OmegaConf.to_container(_compose([*overrides, "planner=lookahead", *BASE]), resolve=True)
+        assert current["planner"]["ours"]["solver"] == "auto"
+        stored = json.loads(json.dumps(current))
+        ours = stored["planner"].pop("ours")
+        stored["planner"].update({k: ours[k] for k in FLAT_OURS_KEYS}, solver=solver)
+        return comparable_config(stored), comparable_config(current)
+
+    assert config_differences(*stored_and_current(["+task=gather"])) == []
+    assert config_differences(*stored_and_current(["+task=gather"], solver="pot")) == []
+    assert config_differences(*stored_and_current(["+task=gather", "workspace.size_m=[2,2]"], solver="pot")) == [
+        "planner.ours.solver: 'pot' vs 'stencil'"]
+    assert config_differences(*stored_and_current(["+task=gather"], solver="highs")) == [
+        "planner.ours.solver: 'highs' vs 'pot'"]
+    diff = config_differences(*stored_and_current(["+task=level"]))   # grading: OURS's grading settings count
+    assert diff == ["planner.ours.alpha_minus_grade: '<absent>' vs 1.0", "planner.ours.carry_margin_m: '<absent>' vs 0.02",
+                    "planner.ours.carry_through: '<absent>' vs False"]
+    a, b = (OmegaConf.to_container(_compose(["+task=gather", "planner=lookahead", *BASE, o]), resolve=True)
+            for o in ("planner.ours.name=other", "planner.ours.carry_through=true"))
+    assert config_differences(comparable_config(a), comparable_config(b)) == []
+
+
 def test_solver_auto_compares_as_the_solver_it_resolves_to_on_the_grid():
     """The shipped planner.solver=auto is POT up to 50 x 50 cells: a run stored with solver=pot there
     (the reproduction study's) is the same run; on a larger grid auto is the stencil, a different run."""

@@ -133,7 +133,7 @@ def test_one_default_solver_for_the_library_and_the_planners():
     """transport_plan and every planner solve with DEFAULT_SOLVER, "auto", unless told otherwise."""
     assert DEFAULT_SOLVER == "auto"
     assert inspect.signature(transport_plan).parameters["solver"].default == DEFAULT_SOLVER
-    for planner in (OursPlanner, MaxOTPlanner, LookaheadPlanner):
+    for planner in (OursPlanner, MaxOTPlanner):   # LOOKAHEAD solves with its OURS's
         assert inspect.signature(planner).parameters["solver"].default == DEFAULT_SOLVER, planner
     assert OursPlanner().solver == MaxOTPlanner().solver == LookaheadPlanner().ours.solver == DEFAULT_SOLVER
 

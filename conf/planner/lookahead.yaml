@@ -1,8 +1,16 @@
 # LOOKAHEAD: OURS's candidates plus excess-to-lack pairs, each predicted with an adaptive sweep model
 # (residue layer, side spill, avalanching; fitted online to the sweeps observed so far) and scored by the
 # predicted EMD to the target (planners/lookahead.py). Material-agnostic: it learns from height maps only.
+# It is built on OURS: planner.ours is planner=ours's config (conf/planner/ours.yaml; set its keys as
+# planner.ours.n_samples=20, or choose another OURS with planner@planner.ours=ours_paper), and its
+# candidates, proxy score, blade width (planner.ours.width_m) and solver are that OURS's.
+defaults:
+  - /planner@ours: ours
+  - _self_
 _target_: planners.LookaheadPlanner
 name: lookahead
+ours:                     # as planner=ours, except:
+  carry_through: false    # LOOKAHEAD's grading sweeps end where its chosen candidate ends (its behaviour since it exists)
 n_candidates: 40          # OURS candidates kept, highest proxy score first
 n_excess_candidates: 10   # start ~ excess map, end ~ lack map (each also backed off)
 horizon: 1                # 1: greedy on the predicted EMD; 2: two-step receding horizon
@@ -14,13 +22,3 @@ wall_band_m: 0.02         # cells this close to the grid's edge are against a wa
 trap_weight: 10.0         # weight of the predicted new material in that band x its distance to the target (0: off)
 heap: ahead               # where the model lands a sweep's load: ahead (end line or 2 cm beyond, fitted) or wedge (end line or a pushed wedge, fitted)
 prior: null               # sweep-model parameters before any observation (null: planners.sweep_model.DEFAULT_PRIOR)
-# OURS's candidate generation (as planner=ours)
-alpha_plus: 1.0
-alpha_minus: 100.0
-n_samples: 10
-delta_refine_m: 0.02
-delta_min_m: 0.03
-ot_mode: excess
-back_offsets_m: [0.0, 0.04, 0.08, 0.16, 0.32]
-solver: auto              # pot up to 50 x 50, the stencil above (planner/ours.yaml)
-width_m: 0.07

@@ -50,7 +50,9 @@ class ConfigError(ValueError):
 
 
 class EpisodeCallback:
-    """Hooks for loggers (e.g. Rerun). They observe; they never change the episode."""
+    """Hooks for loggers (e.g. Rerun). They observe; they never change the episode. The episode
+    computes each map's metrics once: at ``on_start`` they are ``episode.initial_row`` (row 0 of
+    ``metrics.csv``), at ``on_step`` the ``row`` it passes."""
 
     def on_start(self, episode: "Episode", initial: HeightMap, target: HeightMap) -> None: ...
 
@@ -79,6 +81,7 @@ class Episode:
     checkpoint: bool = True         # checkpoint.pkl after every sweep (sandsim.checkpoint)
     checkpoint_keep: str = "latest"
     resume: bool = True             # continue from the run folder's checkpoint when it has one
+    initial_row: dict = field(default_factory=dict)  # metrics.csv's row 0, set by run_episode before on_start
 
 
 def _instantiate(node, what: str, **kwargs):
@@ -525,6 +528,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
                     steps_log.flush()
                 summary["resumed"] = saved.get("resumed", []) + [resumed]
             log.info("resuming %s after sweep %d of %d", out, done, ep.sweeps)
+        ep.initial_row = {"step": 0, "emd_mm": e0, "iou": i0, "plan_ms": 0.0, **g0}
         summary.update(initial_emd_mm=e0, initial_iou=i0, iou_threshold_m=ep.iou_threshold_m,
                        **{f"initial_{k}": v for k, v in g0.items()}, grade_tolerance_m=ep.grade_tolerance_m)
         with clock("logging"):

@@ -123,10 +123,9 @@ class RerunLogger(EpisodeCallback):
         self._log_map("target", target, wireframe=True)
         self._log_map("current", initial)
         self._log_particles(episode)
-        from planners.metrics import emd_mm, iou
-
-        rec.log("metrics/emd_mm", rr.Scalars(emd_mm(initial, target)))
-        rec.log("metrics/iou", rr.Scalars(iou(initial, target, episode.iou_threshold_m)))
+        row = episode.initial_row  # the episode's own metrics of the initial map (no second solve)
+        rec.log("metrics/emd_mm", rr.Scalars(float(row["emd_mm"])))
+        rec.log("metrics/iou", rr.Scalars(float(row["iou"])))
 
     def on_step(self, episode, step, sweep, current, row, info) -> None:
         import rerun as rr

@@ -86,6 +86,27 @@ def test_recording_holds_the_episode(tmp_path, planner):
     assert spatula_rows == sweeps * 9
 
 
+def test_each_map_s_metrics_are_computed_once_with_the_recording_on(tmp_path, monkeypatch):
+    """One EMD solve per observed map (the initial one and one a sweep): the recording logs the
+    episode's own row 0 and rows, the summary's final metrics are the last row's."""
+    import json
+
+    import planners.metrics
+    import sandsim.episode
+
+    solves = []
+    for module in (planners.metrics, sandsim.episode):
+        real = module.emd_mm
+        monkeypatch.setattr(module, "emd_mm", lambda *a, _real=real, **k: solves.append(1) or _real(*a, **k))
+    sweeps = 3
+    run(_cfg("+task=gather", "planner=ours", f"sweeps={sweeps}", rrd=tmp_path / "run.rrd"), tmp_path)
+    assert len(solves) == sweeps + 1
+    rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert float(rows[0]["emd_mm"]) == pytest.approx(summary["initial_emd_mm"], abs=1e-8)
+    assert float(rows[-1]["emd_mm"]) == pytest.approx(summary["final_emd_mm"], abs=1e-8)
+
+
 def test_edges_are_the_heaviest_of_the_plan(tmp_path):
     rrd = tmp_path / "run.rrd"
     cfg = _cfg("+task=gather", "planner=max_ot", "sweeps=1", rrd=rrd, top_edges=5)

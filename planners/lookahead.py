@@ -99,7 +99,8 @@ class LookaheadPlanner(Planner):
             (0 or 0.02 m, fitted) beyond it (:data:`~planners.sweep_model.DEFAULT_GRID`); ``"wedge"``, at
             the end line or as the wedge a blade pushes (fitted;
             :data:`~planners.sweep_model.WEDGE_GRID`). 600 parameter sets either way.
-        name, match_tol: as :class:`~planners.base.Planner`.
+        name: as :class:`~planners.base.Planner`.
+        match_tol: as :class:`~planners.base.Planner`.
 
     OURS's settings go with ``ours`` (``planner.ours.n_samples``); one given here instead
     (``n_samples=...``, ``planner.n_samples``) is refused with a :class:`ValueError` naming its key.

@@ -23,6 +23,11 @@ without a state (``backend=hardware``) is observed afresh instead, and the inter
 in ``steps.jsonl``. ``resume=false`` starts over; ``checkpoint.enabled=false`` writes none;
 ``checkpoint.keep=all`` keeps every sweep's checkpoint under ``checkpoints/`` as well. The
 checkpoint is removed when the episode finishes (``summary.json`` is then the record).
+
+The moment a checkpoint is in place is the sweep boundary at which an episode can stop and lose
+nothing: :func:`on_saved` hooks run there. ``hydra/launcher=slurm`` stops a job at the first one after
+SLURM's warning signal (its time limit is near, or it is preempted) and requeues it
+(``hydra_plugins/sandsim_launcher/slurm_launcher.py``); the requeued job resumes from this checkpoint.
 """
 
 from __future__ import annotations
@@ -32,10 +37,11 @@ import json
 import logging
 import pickle
 from pathlib import Path
+from typing import Callable
 
 from sandsim.io import atomic_write_bytes
 
-__all__ = ["FILE", "FORMAT", "CheckpointError", "fingerprint", "save", "load", "KEEP", "kill_point"]
+__all__ = ["FILE", "FORMAT", "CheckpointError", "fingerprint", "save", "load", "KEEP", "kill_point", "on_saved"]
 
 FILE = "checkpoint.pkl"
 #: bumped when the payload changes
@@ -44,6 +50,8 @@ log = logging.getLogger("sandsim")
 
 #: the values of ``checkpoint.keep``
 KEEP = ("latest", "all")
+#: called as ``hook(out_dir, step)`` after each checkpoint written in this process (see :func:`on_saved`)
+_saved_hooks: list = []
 
 
 class CheckpointError(RuntimeError):
@@ -90,7 +98,23 @@ def save(out_dir, payload: dict, keep: str = "latest") -> int:
     atomic_write_bytes(out / FILE, data, before_replace=lambda: kill_point("checkpoint", int(payload["step"])))
     if keep == "all":
         atomic_write_bytes(out / "checkpoints" / f"sweep_{int(payload['step']):04d}.pkl", data)
+    for hook in list(_saved_hooks):
+        hook(out, int(payload["step"]))
     return len(data)
+
+
+def on_saved(hook: Callable[[Path, int], None]) -> Callable[[], None]:
+    """Call ``hook(out_dir, step)`` each time the checkpoint of sweep ``step`` is in place in this
+    process, from now on (a sweep boundary: everything up to ``step`` is on disk). Whatever the hook
+    raises ends the episode there, its files and its world closed; the run folder then resumes from
+    that checkpoint. Returns the function that removes the hook."""
+    _saved_hooks.append(hook)
+
+    def remove_hook() -> None:
+        if hook in _saved_hooks:
+            _saved_hooks.remove(hook)
+
+    return remove_hook
 
 
 def load(out_dir, expected_fingerprint: str) -> dict | None:

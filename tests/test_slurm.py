@@ -196,8 +196,11 @@ def test_cancelled_job_is_unfinished_and_a_rerun_redoes_only_it(turn, tmp_path):
 
 
 def test_job_beyond_its_time_limit_is_unfinished_with_its_metrics(turn, tmp_path):
+    """With no requeue allowed (``max_num_timeout=0``; requeues: tests/test_slurm_requeue.py) a job
+    ignores SLURM's warning signal and runs until its limit, checkpointing every sweep."""
     sweep = tmp_path / "grid"
-    r = _run(turn, _args(turn, sweep, "+task=gather", "sweeps=400", "hydra.launcher.timeout_min=1", pace_s=0.5))
+    r = _run(turn, _args(turn, sweep, "+task=gather", "sweeps=400", "hydra.launcher.timeout_min=1",
+                         "hydra.launcher.max_num_timeout=0", pace_s=0.5))
     assert r.returncode == 1, r.stdout + r.stderr
     assert "0 finished, 0 failed, 1 unfinished" in r.stdout
     (job,) = _array_jobs(sweep).values()
@@ -207,3 +210,6 @@ def test_job_beyond_its_time_limit_is_unfinished_with_its_metrics(turn, tmp_path
     assert not (run / "summary.json").exists() and not (run / "failed.json").exists()
     rows = _rows(run / "metrics.csv")
     assert 60 <= rows < 401, rows  # it ran its whole minute (0.5 s a sweep), and was stopped there
+    log = (sweep / ".submitit" / job / f"{job}_0_log.err").read_text()
+    assert "requeued max_num_timeout times already; it runs on" in log
+    assert (run / "checkpoint.pkl").is_file()  # the same command resumes it

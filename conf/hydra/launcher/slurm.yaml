@@ -4,11 +4,15 @@
 defaults:
   - submitit_slurm
 
-# submitit's launcher, except that a job SLURM cancels or times out is counted unfinished instead of
-# ending the multirun (hydra_plugins/sandsim_launcher/slurm_launcher.py); job states come from sacct,
-# so the cluster needs accounting (slurmdbd)
+# submitit's launcher, except that a job at its time limit or preempted stops after the sweep in
+# flight, with its checkpoint, and is requeued (it resumes from the checkpoint), and that a job SLURM
+# cancels or times out is counted unfinished instead of ending the multirun
+# (hydra_plugins/sandsim_launcher/slurm_launcher.py); job states come from sacct, so the cluster needs
+# accounting (slurmdbd)
 _target_: hydra_plugins.sandsim_launcher.slurm_launcher.SlurmLauncher
 timeout_min: 60          # wall-clock limit per run; a 50-sweep simulator episode fits easily
+signal_delay_s: 120      # SLURM's warning signal this long before the limit: the job stops at the next sweep boundary
+max_num_timeout: 3       # requeues at the time limit (0: none; the job then runs until SLURM stops it)
 cpus_per_task: 2
 mem_gb: 8
 nodes: 1

@@ -29,12 +29,24 @@ import numpy as np
 from planners.ot import resolve_solver
 from tabletop.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, HeightMap, Sweep
 
-__all__ = ["Planner", "TargetReached", "PlannerError", "NoReachableSweep", "LENGTH_TOL_M"]
+__all__ = ["Planner", "TargetReached", "PlannerError", "NoReachableSweep", "LENGTH_TOL_M", "fill_absent"]
 
 #: Slack for comparing a sweep or edge length with ``delta_min`` (metres): cell centres computed as
 #: ``x0 + (i + 1/2) * res`` can lie a few 1e-17 m closer than ``res``, which must not make a
 #: one-cell edge "shorter than one cell".
 LENGTH_TOL_M = 1e-9
+
+
+def fill_absent(node: dict, settings) -> dict:
+    """``node`` (changed in place and returned) with each ``(key path, value)`` of ``settings`` set
+    where the path's parent exists and lacks the key (a setting added after the node was stored)."""
+    for path, value in settings:
+        parent = node
+        for key in path[:-1]:
+            parent = parent.get(key) if isinstance(parent, dict) else None
+        if isinstance(parent, dict) and path[-1] not in parent:
+            parent[path[-1]] = value
+    return node
 
 
 class PlannerError(RuntimeError):
@@ -74,6 +86,10 @@ class Planner:
     #: :func:`planners.ot.transport_plan` (key paths inside the node, e.g. ``("solver",)``):
     #: :meth:`resolved_config` replaces ``auto`` there by the solver it resolves to.
     solver_keys: tuple[tuple[str, ...], ...] = ()
+    #: Settings added after runs were stored, each ``(key path inside the node, the value that
+    #: reproduces the runs made before it)``: :meth:`resolved_config` fills them into a node that
+    #: lacks them, so such a stored run is the same run as one with that value.
+    added_settings: tuple[tuple[tuple[str, ...], object], ...] = ()
 
     def __init__(self, name: str | None = None, width_m: float = DEFAULT_SPATULA_WIDTH_M,
                  workspace_m=None, match_tol: float = 1e-9):
@@ -139,8 +155,9 @@ class Planner:
         it on a grid of ``n_cells`` cells (``None``: unknown): a copy, with ``auto`` at every
         :attr:`solver_keys` path replaced by the solver it resolves to (:func:`planners.ot.resolve_solver`:
         POT up to 50 x 50 cells, so runs stored with ``solver: pot`` there are the same runs). A planner
-        whose node changed its layout also maps older layouts to the current one here."""
-        node = copy.deepcopy(node)
+        whose node changed its layout also maps older layouts to the current one here. Settings it
+        lacks of :attr:`added_settings` are filled in with their value from before."""
+        node = fill_absent(copy.deepcopy(node), cls.added_settings)
         if n_cells is None:
             return node
         for path in cls.solver_keys:

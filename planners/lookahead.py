@@ -108,6 +108,7 @@ class LookaheadPlanner(Planner):
 
     name = "lookahead"
     solver_keys = (("ours", "solver"),)
+    added_settings = tuple((("ours", *path), before) for path, before in OursPlanner.added_settings)
 
     def __init__(self, ours: OursPlanner | None = None, n_candidates: int = 40, n_excess_candidates: int = 10,
                  horizon: int = 1, beam: int = 4, margin_mm="auto", adaptive: bool = True, memory: int = 20,
@@ -260,7 +261,7 @@ class LookaheadPlanner(Planner):
         proxy score first), then the excess-to-lack pairs."""
         sampled = self.ours.candidate_set(current, target, rng, score=False)   # OURS's, unscored
         delta_min, workspace = sampled.delta_min_m, self.workspace_for(current)
-        s2, e2 = self._excess_pairs(current, target, rng, workspace, delta_min)
+        s2, e2 = self.ours.along_walls(*self._excess_pairs(current, target, rng, workspace, delta_min), workspace)
         starts = self.clip_points(np.concatenate([sampled.starts_m, s2]), current)
         ends = self.clip_points(np.concatenate([sampled.ends_m, e2]), current)
         from_ours = np.arange(len(starts)) < len(sampled)

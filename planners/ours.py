@@ -39,6 +39,15 @@ whose start lies that far *behind* ``X_S,i`` along the edge direction (never lea
 with the same ends. They are scored by the same ``g(T, a)``, so the planner can choose a sweep that
 also collects the material lying behind the sampled cell. The paper's candidate set is
 ``back_offsets_m = (0,)``.
+
+The wall rule (beyond the paper, off by default, on in ``planner=ours``; issue 25): a blade that
+starts beside a wall and leaves it at a small angle opens a wedge between its side and the wall, and
+the heap it pushes spills sideways into it (one such sweep put 3.7 % of the material into the outer
+cell ring at once; benchmarks/headroom/). With ``along_walls_m = a > 0`` every candidate whose blade
+side starts within ``a`` of a wall and whose direction ``n`` runs along it (``|n . t| >=``
+:data:`ALONG_WALL_COS`, ``t`` the wall's tangent) is run parallel to that wall with its side
+``wall_clearance_m`` off it: the start is moved onto that line and the end given the same coordinate
+across the wall (:func:`planners.walls.along_walls`), before it is scored.
 """
 
 from __future__ import annotations
@@ -51,8 +60,13 @@ from planners.base import LENGTH_TOL_M, NoReachableSweep, Planner, TargetReached
 from planners.heightmap import HeightMap, Sweep
 from planners.ot import DEFAULT_SOLVER, TransportPlan, check_solver, transport_plan
 from planners.push_model import grade_with_rest
+from planners.walls import along_walls
 
-__all__ = ["OursPlanner", "CandidateSet", "score_sweeps", "DENSE_SCORE_MAX_PAIRS", "CARRY_STEPS_MAX"]
+__all__ = ["OursPlanner", "CandidateSet", "score_sweeps", "DENSE_SCORE_MAX_PAIRS", "CARRY_STEPS_MAX", "ALONG_WALL_COS"]
+
+#: The wall rule (``along_walls_m``) turns a sweep that runs within ``arccos(0.8)`` = 37 deg of a
+#: wall's direction (tuned on gather from uniform, seeds 10-15: 0.9 and 0.7 were tried).
+ALONG_WALL_COS = 0.8
 
 #: The most extensions :meth:`OursPlanner.carry_through` tries beyond ``k = 0`` (spaced more widely
 #: than a cell when the workspace boundary lies further away).
@@ -174,10 +188,17 @@ class OursPlanner(Planner):
             model's predicted squared height error keeps falling (module docstring,
             :meth:`carry_through`). No effect on the shaping tasks.
         carry_margin_m: the closest a carried sweep's end comes to the workspace boundary, metres.
+        along_walls_m: the wall rule (module docstring, :meth:`along_walls`): a candidate whose blade
+            side starts within this distance (m) of a wall and that runs along the wall is run parallel
+            to it. ``0`` (the default here and the paper): off; ``planner=ours`` sets 0.03.
+        wall_clearance_m: how far the tool keeps the blade's side off a wall (m), where the wall rule
+            puts it: ``backend.spatula.wall_clearance_m`` of the simulator (2 mm).
     """
 
     name = "ours"
     solver_keys = (("solver",),)
+    #: the wall rule came later (issue 25): a stored run without it ran with it off
+    added_settings = ((("along_walls_m",), 0.0), (("wall_clearance_m",), 0.002))
     #: the settings that act only while the sweeps grade (``+task=level``): on a shaping task they
     #: cannot change the result (:meth:`result_irrelevant_keys`)
     GRADING_ONLY = ("alpha_minus_grade", "carry_through", "carry_margin_m")
@@ -185,8 +206,13 @@ class OursPlanner(Planner):
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = DEFAULT_SOLVER,
                  ot_mode: str = "full", back_offsets_m=(0.0,), alpha_minus_grade: float = 1.0,
-                 carry_through: bool = True, carry_margin_m: float = 0.02, **kw):
+                 carry_through: bool = True, carry_margin_m: float = 0.02, along_walls_m: float = 0.0,
+                 wall_clearance_m: float = 0.002, **kw):
         super().__init__(**kw)
+        for key, value in (("along_walls_m", along_walls_m), ("wall_clearance_m", wall_clearance_m)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+                raise ValueError(f"planner.{key} must be a non-negative distance in metres, got {value!r}")
+        self.along_walls_m, self.wall_clearance_m = float(along_walls_m), float(wall_clearance_m)
         if not isinstance(carry_through, (bool, np.bool_)):
             raise ValueError(f"planner.carry_through must be true or false, got {carry_through!r}")
         self.carry_through_on = bool(carry_through)
@@ -300,7 +326,18 @@ class OursPlanner(Planner):
             for back in self.back_offsets(x0, u, workspace_m):
                 starts.append(np.broadcast_to(x0 - back * u, (d.size, 2)))
                 ends.append(x0 + d[:, None] * u)
-        return np.concatenate(starts), np.concatenate(ends)
+        return self.along_walls(np.concatenate(starts), np.concatenate(ends), workspace_m)
+
+    def along_walls(self, starts_m: np.ndarray, ends_m: np.ndarray, workspace_m) -> tuple[np.ndarray, np.ndarray]:
+        """The candidates with the wall rule applied (``along_walls_m > 0``; module docstring): every
+        sweep whose blade side starts within ``along_walls_m`` of a wall of ``workspace_m`` and runs
+        within ``arccos(ALONG_WALL_COS)`` of parallel to it is run parallel to that wall, its side
+        ``wall_clearance_m`` off it (:func:`planners.walls.along_walls`). Unchanged when the rule is off
+        or no workspace is given."""
+        if self.along_walls_m <= 0 or workspace_m is None:
+            return starts_m, ends_m
+        return along_walls(starts_m, ends_m, self.width_m, workspace_m, self.along_walls_m, self.wall_clearance_m,
+                           ALONG_WALL_COS)
 
     def back_offsets(self, x0: np.ndarray, u: np.ndarray, workspace_m) -> list[float]:
         """The distinct back-off distances (``back_offsets_m``, metres, ascending) for a start ``x0``

@@ -12,10 +12,10 @@ from __future__ import annotations
 import importlib
 import json
 
-from planners.base import Planner
+from planners.base import Planner, fill_absent
 from planners.heightmap import Grid
 
-__all__ = ["NON_RESULT_KEYS", "METRIC_ONLY_KEYS", "comparable_config", "config_differences", "planner_class"]
+__all__ = ["NON_RESULT_KEYS", "METRIC_ONLY_KEYS", "ADDED_SETTINGS", "comparable_config", "config_differences", "planner_class"]
 
 #: top-level config keys that do not change an episode's result (ignored when comparing runs)
 NON_RESULT_KEYS = ("callbacks", "progress", "resume", "rerun", "checkpoint")
@@ -24,6 +24,13 @@ NON_RESULT_KEYS = ("callbacks", "progress", "resume", "rerun", "checkpoint")
 #: settings that change only a reported metric, not the episode (a run made before one existed
 #: is the same run)
 METRIC_ONLY_KEYS = (("metrics", "grade_tolerance_m"),)
+
+
+#: world settings added after runs were stored, with the value that reproduces the runs made
+#: before them (a stored run that lacks one is the same run as one with that value): the blade's
+#: wall clearances of the simulator (issue 25; before it, two particle diameters everywhere)
+ADDED_SETTINGS = ((("backend", "spatula", "wall_clearance_m"), None),
+                  (("backend", "spatula", "wall_face_clearance_m"), None))
 
 
 def planner_class(node: dict) -> type[Planner]:
@@ -50,6 +57,7 @@ def comparable_config(config: dict) -> dict:
     for group, key in METRIC_ONLY_KEYS:
         if isinstance(c.get(group), dict):
             c[group].pop(key, None)
+    fill_absent(c, ADDED_SETTINGS)
     planner = c.get("planner")
     if isinstance(planner, dict):
         ws = c.get("workspace") if isinstance(c.get("workspace"), dict) else {}

@@ -510,12 +510,14 @@ def test_resume_accepts_shaping_runs_made_before_the_grading_only_planner_settin
 def test_a_lookahead_run_stored_before_planner_ours_is_the_same_run():
     """LOOKAHEAD held OURS's settings flat in its node (planner.n_samples) before planner.ours: such a
     shaping run (issue 12's study) is the same run; the planner says so itself (resolved_config), and
-    its OURS's solver=auto, name and grading-only settings compare as OURS's do."""
+    its OURS's solver=auto, name and grading-only settings compare as OURS's do. Such runs had no wall
+    rule (issue 25's planner.ours.along_walls_m, filled in as 0): they are the same runs as those
+    with it off, not as today's default."""
     from planners.lookahead import FLAT_OURS_KEYS
     from sandsim.orchestration import comparable_config, config_differences
 
-    def stored_and_current(overrides, solver="auto"):
-        current = OmegaConf.to_container(_compose([*overrides, "planner=lookahead", *BASE]), resolve=True)
+    def stored_and_current(overrides, solver="auto", rule="planner.ours.along_walls_m=0"):
+        current = OmegaConf.to_container(_compose([*overrides, "planner=lookahead", *BASE, rule]), resolve=True)
         assert current["planner"]["ours"]["solver"] == "auto"
         stored = json.loads(json.dumps(current))
         ours = stored["planner"].pop("ours")
@@ -523,6 +525,8 @@ def test_a_lookahead_run_stored_before_planner_ours_is_the_same_run():
         return comparable_config(stored), comparable_config(current)
 
     assert config_differences(*stored_and_current(["+task=gather"])) == []
+    assert config_differences(*stored_and_current(["+task=gather"], rule="planner.ours.wall_clearance_m=0.002")) == [
+        "planner.ours.along_walls_m: 0.0 vs 0.03"]
     assert config_differences(*stored_and_current(["+task=gather"], solver="pot")) == []
     assert config_differences(*stored_and_current(["+task=gather", "workspace.size_m=[2,2]"], solver="pot")) == [
         "planner.ours.solver: 'pot' vs 'stencil'"]

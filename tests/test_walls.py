@@ -68,3 +68,52 @@ def test_hugging_collects_what_a_wall_holds_on_the_push_model():
     hugged = push(hm, Sweep(hs[0], he[0], W)).heights_m[2:20, 0].sum()
     assert left == pytest.approx(h[2:20, 0].sum())
     assert hugged < 0.1 * left
+
+
+def test_along_walls_turns_a_sweep_leaving_a_wall_parallel_to_it():
+    from planners.walls import along_walls
+    s = np.array([[0.034, 0.0], [0.25, 0.25], [0.034, 0.0]])
+    e = np.array([[0.082, 0.267], [0.3, 0.4], [0.3, 0.05]])   # along x = 0; far from the walls; along y = 0
+    ts, te = along_walls(s, e, W, WALLS, 0.03, 0.002, 0.8)
+    assert ts[0, 0] == te[0, 0] == pytest.approx(W / 2 + 0.002)   # parallel to x = 0, its side at 2 mm
+    assert ts[0, 1] == 0.0 and te[0, 1] == 0.267
+    assert np.array_equal(ts[1], s[1]) and np.array_equal(te[1], e[1])
+    assert ts[2, 1] == te[2, 1] == pytest.approx(W / 2 + 0.002)   # parallel to y = 0
+    assert ts[2, 0] == s[2, 0] and te[2, 0] == e[2, 0]
+    steep = along_walls(np.array([[0.034, 0.0]]), np.array([[0.2, 0.166]]), W, WALLS, 0.03, 0.002, 0.8)
+    assert np.array_equal(steep[0], [[0.034, 0.0]])              # 45 deg: along neither wall (37 deg)
+    assert np.array_equal(steep[1], [[0.2, 0.166]])
+
+
+def test_ours_wall_rule_and_its_default_off():
+    from planners.ot import transport_plan
+    from planners.ours import OursPlanner
+    grid = Grid((25, 25), 0.02)
+    h = np.zeros((25, 25))
+    h[:, 0] = 0.004                       # material along y = 0
+    t = np.zeros((25, 25))
+    t[10:15, 10:15] = 0.01
+    cur, tgt = HeightMap(h, grid), HeightMap(t, grid)
+    plan = transport_plan(cur, tgt, solver="pot", mode="excess")
+    off = OursPlanner(back_offsets_m=(0.0, 0.04), ot_mode="excess", solver="pot")
+    on = OursPlanner(back_offsets_m=(0.0, 0.04), ot_mode="excess", solver="pot", along_walls_m=0.03)
+    s0, e0 = off.candidates(plan, 0.02, np.random.default_rng(0), grid.extent_m)
+    s1, e1 = on.candidates(plan, 0.02, np.random.default_rng(0), grid.extent_m)
+    assert s0.shape == s1.shape
+    assert not np.array_equal(s0, s1)    # some start beside the y = 0 wall and run along it
+    moved = np.any(s0 != s1, axis=1)
+    gaps = footprint_gaps_m(s1[moved], e1[moved], W, WALLS)
+    assert np.isclose(gaps, 0.002).any(axis=1).all()   # the turned ones run with a side 2 mm off a wall
+    with pytest.raises(ValueError, match="planner.along_walls_m"):
+        OursPlanner(along_walls_m=float("nan"))
+
+
+def test_a_stored_run_without_the_wall_settings_is_the_same_run():
+    from sandsim.config_compare import comparable_config
+    new = {"planner": {"_target_": "planners.OursPlanner", "name": "ours", "along_walls_m": 0.0,
+                       "wall_clearance_m": 0.002},
+           "backend": {"spatula": {"speed_mps": 0.25, "wall_clearance_m": None, "wall_face_clearance_m": None}}}
+    old = {"planner": {"_target_": "planners.OursPlanner", "name": "ours"}, "backend": {"spatula": {"speed_mps": 0.25}}}
+    assert comparable_config(new) == comparable_config(old)
+    new["backend"]["spatula"]["wall_clearance_m"] = 0.002
+    assert comparable_config(new) != comparable_config(old)

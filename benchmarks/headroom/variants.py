@@ -16,8 +16,10 @@ class WallOurs(OursPlanner):
     wall-hugging variants within ``snap_m``."""
 
     def __init__(self, base: OursPlanner, clearance_m=0.002, face_m=0.01, snap_m=0.03, hug=True, execd=True,
-                 along=False, min_along=0.9):
+                 along=False, min_along=0.9, n=None):
         self.__dict__.update(base.__dict__)
+        if n is not None:
+            self.n_samples = int(n)
         self.clearance_m, self.face_m, self.snap_m, self.hug, self.execd = clearance_m, face_m, snap_m, hug, execd
         self.along, self.min_along = along, min_along
 
@@ -46,18 +48,32 @@ class _Reweighted:
 
 
 class CostOurs(WallOurs):
-    """WallOurs with the edges sampled in proportion to their share of the transport cost."""
+    """WallOurs with the edges sampled in proportion to their share of the transport cost; with
+    ``mix`` > 0, that many extra edges so sampled on top of OURS's own ``n_samples`` by mass."""
+
+    def __init__(self, base, mix=0, **kw):
+        super().__init__(base, **kw)
+        self.mix = int(mix)
 
     def candidates(self, plan, delta_min, rng, workspace_m=None):
-        return super().candidates(_Reweighted(plan), delta_min, rng, workspace_m)
+        if not self.mix:
+            return super().candidates(_Reweighted(plan), delta_min, rng, workspace_m)
+        s, e = super().candidates(plan, delta_min, rng, workspace_m)
+        n = self.n_samples
+        self.n_samples = self.mix
+        try:
+            s2, e2 = super().candidates(_Reweighted(plan), delta_min, rng, workspace_m)
+        finally:
+            self.n_samples = n
+        return np.concatenate([s, s2]), np.concatenate([e, e2])
 
 
 class EarlyModel:
     """A configured LOOKAHEAD that trusts its model fully (``margin_mm=0``) for its first ``k`` sweeps,
     then plans as ``after``: ``"auto"`` (LOOKAHEAD's own margin) or ``"ours"`` (its OURS alone)."""
 
-    def __init__(self, base, k=3, after="ours"):
-        self.base, self.k, self.after, self.calls = base, int(k), after, 0
+    def __init__(self, base, k=3, after="ours", prior=False):
+        self.base, self.k, self.after, self.calls, self.prior = base, int(k), after, 0, bool(prior)
 
     def __getattr__(self, name):
         return getattr(self.base, name)
@@ -73,6 +89,10 @@ class EarlyModel:
         return self.base(current, target, rng)
 
     def observe(self, before, sweep, after):
+        if self.prior and self.calls < self.k:   # the early choices use the prior model only
+            return
+        if self.after == "ours" and self.calls >= self.k:   # the model is not used again
+            return
         self.base.observe(before, sweep, after)
 
 
@@ -91,7 +111,7 @@ def make(spec: str, base):
     if name == "wall":
         return WallOurs(base, **kw)
     if name == "early":
-        return EarlyModel(base, k=kw.get("k", 3), after=kw.get("after", "ours"))
+        return EarlyModel(base, k=kw.get("k", 3), after=kw.get("after", "ours"), prior=kw.get("prior", False))
     if name == "cost":
         return CostOurs(base, **kw)
     raise SystemExit(f"variants: unknown variant {name!r}")

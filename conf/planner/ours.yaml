@@ -1,8 +1,8 @@
 # OURS: the paper's OT next-best-sweep planner (Sec. III-E) with the paper's alpha_plus, alpha_minus,
-# L and delta_refine (Sec. IV-C), plus three measured extensions (benchmarks/RESULTS.md, "Planners"):
-# candidates also start further back along each sampled edge, sweeps are at least 3 cm long, and the
-# transport map is solved between the excess and lack maps (same W1). planner=ours_paper is the paper
-# verbatim.
+# L and delta_refine (Sec. IV-C), plus four measured extensions (benchmarks/RESULTS.md, "Planners"):
+# candidates also start further back along each sampled edge, sweeps are at least 3 cm long, the
+# transport map is solved between the excess and lack maps (same W1), and sweeps beside a wall run
+# parallel to it (benchmarks/headroom/). planner=ours_paper is the paper verbatim.
 _target_: planners.OursPlanner
 name: ours
 alpha_plus: 1.0        # weight of forward agreement max(n_fw . t_edge, 0)
@@ -18,3 +18,6 @@ solver: auto           # pot | highs | clarabel | stencil | stencil32 | auto (po
                        # the 16-neighbour stencil above; runs stored with pot on such grids are the same runs)
 ot_mode: excess        # full (the paper) | excess (same cost, no zero-length 'stay' edges)
 back_offsets_m: [0.0, 0.04, 0.08, 0.16, 0.32]  # also start this far back along each edge, m ([0.0]: the paper)
+along_walls_m: 0.03    # a sweep whose blade side starts this close to a wall and runs within 37 deg of it runs
+                       # parallel to it, side at wall_clearance_m (no wedge to spill into; 0: off, the paper)
+wall_clearance_m: 0.002  # the tool's clearance beside a wall, m (the simulator's backend.spatula.wall_clearance_m)

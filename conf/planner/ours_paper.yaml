@@ -14,3 +14,5 @@ width_m: 0.07          # spatula width, m
 solver: pot            # pot (network simplex) | highs | clarabel
 ot_mode: full          # full (the paper) | excess (same cost, no zero-length 'stay' edges)
 back_offsets_m: [0.0]  # candidates start at the sampled cell X_S,i
+along_walls_m: 0.0     # sweeps beside a wall as sampled (planner=ours runs them parallel to it)
+wall_clearance_m: 0.002  # (unused without along_walls_m)

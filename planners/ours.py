@@ -190,7 +190,8 @@ class OursPlanner(Planner):
         carry_margin_m: the closest a carried sweep's end comes to the workspace boundary, metres.
         along_walls_m: the wall rule (module docstring, :meth:`along_walls`): a candidate whose blade
             side starts within this distance (m) of a wall and that runs along the wall is run parallel
-            to it. ``0`` (the default here and the paper): off; ``planner=ours`` sets 0.03.
+            to it. ``0`` (the default here and the paper): off; ``planner=ours`` sets 0.03. Off while
+            the sweeps grade (``+task=level``).
         wall_clearance_m: how far the tool keeps the blade's side off a wall (m), where the wall rule
             puts it: ``backend.spatula.wall_clearance_m`` of the simulator (2 mm).
     """
@@ -202,6 +203,8 @@ class OursPlanner(Planner):
     #: the settings that act only while the sweeps grade (``+task=level``): on a shaping task they
     #: cannot change the result (:meth:`result_irrelevant_keys`)
     GRADING_ONLY = ("alpha_minus_grade", "carry_through", "carry_margin_m")
+    #: the settings that act only on a shaping task: the wall rule is off while the sweeps grade
+    SHAPING_ONLY = ("along_walls_m", "wall_clearance_m")
 
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = DEFAULT_SOLVER,
@@ -255,8 +258,9 @@ class OursPlanner(Planner):
 
     @classmethod
     def result_irrelevant_keys(cls, grading: bool) -> tuple[tuple[str, ...], ...]:
-        """The grading-only settings (:attr:`GRADING_ONLY`) on a task that does not grade."""
-        return () if grading else tuple((k,) for k in cls.GRADING_ONLY)
+        """The grading-only settings (:attr:`GRADING_ONLY`) on a task that does not grade, the
+        shaping-only ones (:attr:`SHAPING_ONLY`) on one that does."""
+        return tuple((k,) for k in (cls.SHAPING_ONLY if grading else cls.GRADING_ONLY))
 
     @property
     def overshoot_weight(self) -> float:
@@ -333,8 +337,9 @@ class OursPlanner(Planner):
         sweep whose blade side starts within ``along_walls_m`` of a wall of ``workspace_m`` and runs
         within ``arccos(ALONG_WALL_COS)`` of parallel to it is run parallel to that wall, its side
         ``wall_clearance_m`` off it (:func:`planners.walls.along_walls`). Unchanged when the rule is off
-        or no workspace is given."""
-        if self.along_walls_m <= 0 or workspace_m is None:
+        or no workspace is given, and while the sweeps grade (``+task=level``: on the push-model world
+        the rule raised the final RMS height error of blob4, seed 0, from 0.83 to 1.18 mm)."""
+        if self.along_walls_m <= 0 or workspace_m is None or self.grading:
             return starts_m, ends_m
         return along_walls(starts_m, ends_m, self.width_m, workspace_m, self.along_walls_m, self.wall_clearance_m,
                            ALONG_WALL_COS)

@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Issue 25's held-out evaluation: the reproduction record's seeds 0-9 and targets, sand, the paper's
 # budgets, at the current defaults (blade 2 mm beside a wall; planner=ours with the wall rule), as
-# resumable Hydra multiruns (run it again to finish what is missing). Then:
+# resumable Hydra multiruns (run it again to finish what is missing; PYTHON=.venv/bin/python picks the
+# interpreter). Then:
 #   python benchmarks/headroom/make_record.py OUT
 set -euo pipefail
 OUT=${1:-outputs/headroom/eval}
 export SANDSIM_TAICHI_THREADS=1
 run() {  # name, then the overrides
   local name=$1; shift
-  python -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 "$@" 'seed=range(10)' backend=sim \
+  "${PYTHON:-python}" -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 "$@" 'seed=range(10)' backend=sim \
     progress=false rerun.enabled=false hydra.sweep.dir="$OUT/$name"
 }
 # the shipped default, then LOOKAHEAD (its OURS with the wall rule) on the separation rows

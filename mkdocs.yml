@@ -76,6 +76,7 @@ nav:
   - Hardware: hardware.md
   - Results:
       - Overview: results.md
+      - "benchmarks/: the index": benchmarks/README.md
       - benchmarks/RESULTS.md: benchmarks/RESULTS.md
       - "Record: reproduction": benchmarks/reproduction/README.md
       - "Reproduction: diagnosis": benchmarks/reproduction/diagnosis.md

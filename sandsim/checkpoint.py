@@ -60,7 +60,7 @@ class CheckpointError(RuntimeError):
 
 def kill_point(phase: str, step: int) -> None:
     """Kill this process with SIGKILL when ``$SANDSIM_KILL_AT`` names ``phase:step`` (the kill test,
-    ``benchmarks/kill_test.py``, interrupts at chosen moments: ``sweep`` while the world executes
+    ``benchmarks/robustness/kill_test.py``, interrupts at chosen moments: ``sweep`` while the world executes
     sweep ``step``, ``sensing`` while it observes after it, ``checkpoint`` between writing the
     checkpoint of ``step`` and renaming it into place). Does nothing otherwise."""
     import os

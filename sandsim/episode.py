@@ -642,7 +642,7 @@ def _resume_lines(path: Path, lines: int):
 
 class _Clock:
     """Wall time per part of an episode (``summary.json``'s ``timing_s``: reset, plan, execute,
-    observe, metrics, logging), for ``benchmarks/bench_sim.py --episode``'s breakdown."""
+    observe, metrics, logging), for ``benchmarks/speed/bench_sim.py --episode``'s breakdown."""
 
     def __init__(self):
         self.totals: dict[str, float] = {}

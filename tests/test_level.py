@@ -75,16 +75,11 @@ def test_grading_metrics():
 
 
 def test_level_benchmark_runs(capsys):
-    """benchmarks/bench_level.py end to end on one sweep, in both worlds."""
-    import importlib.util
-    from pathlib import Path
+    """benchmarks/levelling/bench_level.py end to end on one sweep, in both worlds."""
+    from benchmarks.levelling.bench_level import main
 
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_level.py"
-    spec = importlib.util.spec_from_file_location("_bench_level", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     for extra in ([], ["--repose-deg", "32"]):
-        assert mod.main(["--seeds", "0", "--inits", "blob4", "--planners", "ours", "--sweeps", "1", *extra]) == 0
+        assert main(["--seeds", "0", "--inits", "blob4", "--planners", "ours", "--sweeps", "1", *extra]) == 0
         assert "| blob4 | ours | 1 | 1 |" in capsys.readouterr().out
 
 
@@ -152,7 +147,7 @@ def test_grading_push_cuts_above_the_blade_fills_below_and_conserves_volume():
 def test_level_episode_grades_scales_the_budget_with_the_area_and_lowers_ours_overshoot_weight(tmp_path):
     import json
 
-    from benchmarks.eval_push_model import compose
+    from benchmarks.comparison.eval_push_model import compose
     from sandsim.episode import build, run_episode
 
     overrides = ["+task=level", "init=blob4", "planner=ours", "backend=push_model", "progress=false",
@@ -231,9 +226,9 @@ def test_ours_carries_a_grading_sweep_on_while_the_predicted_error_falls():
 
 
 def test_level_benchmark_loop_makes_the_episodes_sweeps():
-    """benchmarks/bench_level.py --loop (the push-model world without per-sweep metrics) ends where the
-    episode does."""
-    from benchmarks.bench_level import run_one, run_slumping
+    """benchmarks/levelling/bench_level.py --loop (the push-model world without per-sweep metrics) ends
+    where the episode does."""
+    from benchmarks.levelling.bench_level import run_one, run_slumping
 
     for planner in ("ours", "diff_map"):
         a = run_one("gaussian", planner, 1, 4e-3, 6, [])

@@ -397,13 +397,8 @@ def test_the_fit_shares_deposits_without_changing_a_misfit():
 
 
 def test_the_ranking_benchmark_executes_the_proxy_best_the_predicted_best_and_the_chosen_candidate():
-    import importlib.util
-    from pathlib import Path
+    from benchmarks.lookahead import bench_ranking as mod
 
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_ranking.py"
-    spec = importlib.util.spec_from_file_location("_bench_ranking", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     value = np.array([5.0, 3.0, 9.0, 1.0, 7.0, 2.0])
     picks = mod._pick(value, chosen=4, n=4)
     assert picks[:3] == [0, 3, 4] and len(picks) == 4 and len(set(picks)) == 4
@@ -455,13 +450,8 @@ def test_the_wedge_grid_is_opt_in_and_its_fit_shares_deposits_without_changing_a
 
 
 def test_the_oracle_benchmark_executes_ours_choice_lookaheads_choice_then_the_best_of_each_ranking():
-    import importlib.util
-    from pathlib import Path
+    from benchmarks.oracle import bench_oracle as mod
 
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_oracle.py"
-    spec = importlib.util.spec_from_file_location("_bench_oracle", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     value = np.array([5.0, 3.0, 9.0, 1.0, 7.0, 2.0])          # predicted order: 3, 5, 1, 0, 4, 2
     proxy_order = np.array([0, 2, 4, 1, 3, 5])                 # by proxy score, best first
     # 0 and the chosen one first, then alternately the next by value and by proxy, skipping repeats
@@ -474,14 +464,10 @@ def test_the_oracle_benchmark_executes_ours_choice_lookaheads_choice_then_the_be
 
 
 def test_the_oracle_record_pairs_each_episode_with_ours_and_lookahead_on_the_same_seed(tmp_path, capsys):
-    import importlib.util
     import json
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "oracle" / "make_record.py"
-    spec = importlib.util.spec_from_file_location("_oracle_record", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    from benchmarks.oracle import make_record as mod
+
     study = tmp_path / "study.csv"
     study.write_text("task,init,planner,material,seed,final_emd_mm\n"
                      "sep2,blob1,ours,sand,0,20.0\nsep2,blob1,ours,sand,1,10.0\nsep2,blob1,ours,sand,2,30.0\n"

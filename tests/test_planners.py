@@ -310,21 +310,16 @@ def test_material_out_of_reach_is_reported(name, grid, rng):
 
 def test_benchmark_scripts_run(tmp_path, capsys):
     """The push-model evaluation and the planner benchmark run end to end on a tiny budget."""
-    import importlib.util
+    from benchmarks.comparison import eval_push_model
+    from benchmarks.speed import bench_planner
 
-    root = Path(__file__).resolve().parent.parent / "benchmarks"
-    mods = {}
-    for name in ("eval_push_model", "bench_planner"):
-        spec = importlib.util.spec_from_file_location(f"_bench_{name}", root / f"{name}.py")
-        mods[name] = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mods[name])
-    res = mods["eval_push_model"].run_one("gather", "uniform", "ours", 0, 3, [])
+    res = eval_push_model.run_one("gather", "uniform", "ours", 0, 3, [])
     assert res["sweeps_done"] == 3 and 0 < res["emd_ratio"] < 1
     out = tmp_path / "eval.json"
-    assert mods["eval_push_model"].main(["--seeds", "1", "--only", "sep2_blob1", "--planners", "max_ot",
-                                         "--no-alpha", "--json", str(out)]) == 0
+    assert eval_push_model.main(["--seeds", "1", "--only", "sep2_blob1", "--planners", "max_ot",
+                                 "--no-alpha", "--json", str(out)]) == 0
     assert out.exists() and "| sep2_blob1 | 30 | max_ot |" in capsys.readouterr().out
-    assert mods["bench_planner"].main(["--sizes", "10", "--repeats", "1", "--set", "back_offsets_m=0,0.1"]) == 0
+    assert bench_planner.main(["--sizes", "10", "--repeats", "1", "--set", "back_offsets_m=0,0.1"]) == 0
     assert "OURS step (back_offsets_m=0,0.1)" in capsys.readouterr().out
 
 

@@ -1,4 +1,4 @@
-"""Build the record of ``benchmarks/bench_oracle.py`` runs against issue 12's study.
+"""Build the record of ``benchmarks/oracle/bench_oracle.py`` runs against issue 12's study.
 
     python benchmarks/oracle/make_record.py OUT [OUT_TRAP ...] [--study benchmarks/lookahead/runs.csv]
         [--record benchmarks/oracle]
@@ -81,8 +81,8 @@ def main(argv=None) -> int:
                          "final_emd_mm": f"{summary['final_emd_mm']:.9f}",
                          "ours_final_emd_mm": ref[(task, init, "ours")].get(seed, ""),
                          "lookahead_final_emd_mm": ref[(task, init, "lookahead")].get(seed, ""),
-                         "command": f"python benchmarks/bench_oracle.py --task {bundle} --seeds {seed} --k {k} "
-                                    f"--value {value} --rollout {rollout} --out OUT"})
+                         "command": f"python benchmarks/oracle/bench_oracle.py --task {bundle} --seeds {seed} "
+                                    f"--k {k} --value {value} --rollout {rollout} --out OUT"})
     if not rows:
         print(f"no bench_oracle.py episodes under {', '.join(args.out)}", file=sys.stderr)
         return 1

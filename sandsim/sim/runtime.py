@@ -36,7 +36,7 @@ def ensure_taichi(arch: str = "cpu", cpu_threads: int | None = None, debug: bool
             ``SANDSIM_TAICHI_THREADS`` if set, else Taichi's default, all cores). Results do not
             depend on it (Jacobi passes); the test suite uses one thread per xdist worker.
         debug: Taichi's debug mode (bounds checks; slow).
-        kernel_profiler: Taichi's kernel profiler (per parallel loop times; benchmarks/bench_sim.py
+        kernel_profiler: Taichi's kernel profiler (per parallel loop times; benchmarks/speed/bench_sim.py
             --profile).
     """
     if arch not in ARCHS:

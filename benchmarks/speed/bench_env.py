@@ -20,9 +20,9 @@ what makes it exact (``env=``, :class:`sandsim.envs.PlannedAction`).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_env.py [--push-steps 4000] [--sim-steps 4] [--no-sim]
-    .venv/bin/python benchmarks/bench_env.py --parity [--parity-sweeps 3] [--parity-seed 0]
-    .venv/bin/python benchmarks/bench_env.py --replay [--replay-seeds 3]
+    .venv/bin/python benchmarks/speed/bench_env.py [--push-steps 4000] [--sim-steps 4] [--no-sim]
+    .venv/bin/python benchmarks/speed/bench_env.py --parity [--parity-sweeps 3] [--parity-seed 0]
+    .venv/bin/python benchmarks/speed/bench_env.py --replay [--replay-seeds 3]
 
 The machine and its load (``os.getloadavg`` before and after every measurement) are printed.
 """
@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("PYTHONPATH", str(ROOT))  # spawned workers import this checkout too
 

@@ -9,11 +9,11 @@ median final EMD (mm, W1 on normalised maps, Euclidean ground cost) and the medi
 
 Usage::
 
-    .venv/bin/python benchmarks/eval_push_model.py                   # all tables, 10 seeds
-    .venv/bin/python benchmarks/eval_push_model.py --seeds 3 --only gather_uniform
-    .venv/bin/python benchmarks/eval_push_model.py --planners ours --planner-set planner.ot_mode=excess
+    .venv/bin/python benchmarks/comparison/eval_push_model.py                # all tables, 10 seeds
+    .venv/bin/python benchmarks/comparison/eval_push_model.py --seeds 3 --only gather_uniform
+    .venv/bin/python benchmarks/comparison/eval_push_model.py --planners ours --planner-set planner.ot_mode=excess
         planner.delta_min_m=0.03 'planner.back_offsets_m=[0,0.04,0.08,0.16,0.32]'   # (one line)
-    .venv/bin/python benchmarks/eval_push_model.py --first-seed 10 --no-alpha      # held-out seeds 10..19
+    .venv/bin/python benchmarks/comparison/eval_push_model.py --first-seed 10 --no-alpha   # held-out seeds 10..19
 
 ``--planner-set`` adds Hydra overrides to every OURS run (e.g. to compare an option against the
 paper's defaults). Prints Markdown tables; ``--json PATH`` also writes the per-episode results.
@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 #: (row id, task, init, sweeps or None for the paper's budget, task overrides)

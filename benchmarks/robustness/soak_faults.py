@@ -9,8 +9,8 @@ command into the same folder, until it finishes. It is *lost* when it does not f
 disagrees with itself (``metrics.csv`` and ``steps.jsonl`` not one row per sweep, ``summary.json``'s
 fault counts not those of ``faults.jsonl``, a ``failed.json`` or ``checkpoint.pkl`` left behind).
 
-    python benchmarks/soak_faults.py                  # 50 episodes, in-process (the CLI's own job)
-    python benchmarks/soak_faults.py --cli -n 10      # through `python -m sandsim`, a process per run
+    python benchmarks/robustness/soak_faults.py             # 50 episodes, in-process (the CLI's own job)
+    python benchmarks/robustness/soak_faults.py --cli -n 10 # through `python -m sandsim`, a process per run
 
 Prints the tally and exits 1 when an episode was lost.
 """
@@ -28,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 

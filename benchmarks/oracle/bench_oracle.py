@@ -1,12 +1,12 @@
 """Headroom of a greedy next-best-sweep planner: choose each sweep by its *true* outcome.
 
-    python benchmarks/bench_oracle.py [--task gather_uniform] [--seeds 0 1 2 3] [--k 10]
+    python benchmarks/oracle/bench_oracle.py [--task gather_uniform] [--seeds 0 1 2 3] [--k 10]
         [--value emd|emd+trap] [--rollout 0] [--material sand] [--override sweeps=5 ...] --out DIR
 
 An upper bound for any planner of LOOKAHEAD's kind (one sweep ahead, over LOOKAHEAD's candidates): it
 runs the episode ``python -m sandsim +la_task=<task> seed=<s> planner=lookahead backend=sim`` would,
 but before every sweep it executes ``--k`` of that step's candidates in the simulator from the same
-particle state (positions and velocities saved and restored, as ``benchmarks/bench_ranking.py``
+particle state (positions and velocities saved and restored, as ``benchmarks/lookahead/bench_ranking.py``
 does), measures each outcome, and executes the best. It is the planner LOOKAHEAD would be with a
 perfect forward model, and it is **not material-agnostic**: it reads the simulator. Nothing ships it;
 it measures how far choosing well one sweep ahead can take the EMD on these tasks.
@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from planners import Sweep, emd_mm  # noqa: E402

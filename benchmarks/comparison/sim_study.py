@@ -12,13 +12,14 @@ about 15 minutes for both on a 2-core machine):
         planner=ours,max_ot,diff_map seed=0,1,2,3,4,5,6,7,8,9 sweeps=50 backend=sim progress=false rerun.enabled=false \
         hydra.sweep.dir=outputs/sim_study/gather_uniform
 
-then ``python benchmarks/sim_study.py [outputs/sim_study]`` prints a Markdown table: per task and
+then ``python benchmarks/comparison/sim_study.py [outputs/sim_study]`` prints a Markdown table: per task and
 planner the median final EMD (mm) over the seeds, its 25-75 % range, the median final/initial EMD
 ratio and the number of finished runs; and whether OURS has the lowest median.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from collections import defaultdict
@@ -61,8 +62,11 @@ def table(runs: dict) -> str:
     return "\n".join(lines + [""] + verdicts)
 
 
-def main() -> None:
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else "outputs/sim_study")
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("root", nargs="?", type=Path, default=Path("outputs/sim_study"),
+                    help="the folder holding the multiruns' sweep folders (default outputs/sim_study)")
+    root = ap.parse_args(argv).root
     runs = collect(root)
     if not runs:
         sys.exit(f"no finished backend=sim runs under {root}")

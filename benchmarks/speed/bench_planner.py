@@ -25,8 +25,9 @@ holds one volume), it reports the median wall time over ``--repeats`` runs of
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_planner.py [--sizes 25 50 100 200] [--repeats 3]
-    .venv/bin/python benchmarks/bench_planner.py --table ours --sizes 25 50 [--repeats 15] [--set back_offsets_m=0,0.04]
+    .venv/bin/python benchmarks/speed/bench_planner.py [--sizes 25 50 100 200] [--repeats 3]
+    .venv/bin/python benchmarks/speed/bench_planner.py --table ours --sizes 25 50 [--repeats 15]
+        [--set back_offsets_m=0,0.04]
 
 The machine is shared: the callables are timed in turn (interleaved) so load hits them alike, both
 wall-clock and CPU (thread) time are reported, and ``uptime`` is printed before and after.
@@ -44,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from planners import Grid, HeightMap, OursPlanner  # noqa: E402

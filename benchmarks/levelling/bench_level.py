@@ -19,9 +19,9 @@ at a time (processes).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_level.py [--seeds 0 1 2] [--inits blob4 gaussian] [--json out.json]
-    .venv/bin/python benchmarks/bench_level.py --repose-deg 32
-    .venv/bin/python benchmarks/bench_level.py --loop --seeds 0 1 2 3 4 5 6 7 8 9 --jobs 2
+    .venv/bin/python benchmarks/levelling/bench_level.py [--seeds 0 1 2] [--inits blob4 gaussian] [--json out.json]
+    .venv/bin/python benchmarks/levelling/bench_level.py --repose-deg 32
+    .venv/bin/python benchmarks/levelling/bench_level.py --loop --seeds 0 1 2 3 4 5 6 7 8 9 --jobs 2
 """
 
 from __future__ import annotations
@@ -35,10 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.eval_push_model import compose  # noqa: E402
+from benchmarks.comparison.eval_push_model import compose  # noqa: E402
 
 KEYS = ("planner", "init", "seed", "sweeps_done", "status", "initial_rms_mm", "final_rms_mm",
         "initial_max_abs_mm", "final_max_abs_mm", "initial_within_tol", "final_within_tol",

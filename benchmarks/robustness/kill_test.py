@@ -1,8 +1,8 @@
 """Kill test of the sweep-level checkpoints (issue 28): SIGKILL episodes at random moments, resume each
 with the same command, and check that every resumed episode ends bit-identical to its uninterrupted twin.
 
-    .venv/bin/python benchmarks/kill_test.py [--episodes 4] [--kills 3] [--seed 0] [--out /tmp/kill_test]
-                                             [--backends sim,push_model]
+    .venv/bin/python benchmarks/robustness/kill_test.py [--episodes 4] [--kills 3] [--seed 0]
+                                                        [--out /tmp/kill_test] [--backends sim,push_model]
 
 For every backend and episode (seeds 0, 1, ...; small episodes: the letter task, 6 sweeps, 0.15 litre on
 the simulator) it runs the twin without interruption, then the same command into a fresh folder,
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 BASE = ["+task=letter", "planner=ours", "progress=false", "rerun.enabled=false", "sweeps=6"]
 BACKEND = {"sim": ["backend=sim", "volume_m3=1.5e-4", "backend.initial_settle_s=1.0"],

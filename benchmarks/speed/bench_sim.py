@@ -3,8 +3,8 @@ pile, a per-stage breakdown, and (with ``--episode``) the wall time of the defau
 episode as a first run (empty Taichi offline cache and pile cache) and warm, each with its breakdown
 (start-up, reset, planning, execution, sensing, metrics, logging; solver launches and kernel time). Prints a Markdown block for benchmarks/RESULTS.md ("Simulator" section).
 
-    .venv/bin/python benchmarks/bench_sim.py [--particles 10000] [--seconds 0.5] [--episode] [--profile] [--floor]
-                                             [--arch cpu|cuda|vulkan]
+    .venv/bin/python benchmarks/speed/bench_sim.py [--particles 10000] [--seconds 0.5] [--episode] [--profile]
+                                                   [--floor] [--arch cpu|cuda|vulkan]
 
 ``--profile`` runs Taichi's kernel profiler over the all-awake run and prints the parallel loops
 that take the most time (``substep_..._kernel_N``: the N-th loop of the fused substep; with serial
@@ -17,7 +17,7 @@ pre-stabilisation and friction passes come on top and are included in the wall t
 iterations of a substep, as bare particle-particle passes (snapshot copy, then every particle
 applies its contacts one after the other; no shapes, friction, rebuild or update) on the pile's
 own neighbour lists, in Taichi (serial and parallel loops) and, where a C compiler is found, in
-plain C with OpenMP (``benchmarks/floor_pass.c``, ``-O3 -march=native``) on 1 and 2 threads.
+plain C with OpenMP (``benchmarks/speed/floor_pass.c``, ``-O3 -march=native``) on 1 and 2 threads.
 
 ``--arch cuda`` (or ``vulkan``) runs the same benchmark on a GPU, where the goal of 20 M
 particle-iterations/s is meant to be checked (the serial-loop row is then left out).
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 
@@ -190,7 +190,7 @@ def floor_ms(scene, reps: int = 60) -> dict:
     if cc:
         with tempfile.TemporaryDirectory() as tmp:
             exe = Path(tmp) / "floor_pass"
-            r = subprocess.run([cc, "-O3", "-march=native", "-fopenmp", str(ROOT / "benchmarks" / "floor_pass.c"),
+            r = subprocess.run([cc, "-O3", "-march=native", "-fopenmp", str(ROOT / "benchmarks" / "speed" / "floor_pass.c"),
                                 "-o", str(exe), "-lm"], capture_output=True, text=True)
             if r.returncode == 0:
                 p0[:n].astype(np.float32).tofile(Path(tmp) / "p.bin")

@@ -1,6 +1,6 @@
 """Ranking quality: does OURS's proxy score or LOOKAHEAD's sweep model order candidate sweeps better?
 
-    python benchmarks/bench_ranking.py [--task gather_uniform] [--seeds 0 1] [--at 5 15 25 35 45]
+    python benchmarks/lookahead/bench_ranking.py [--task gather_uniform] [--seeds 0 1] [--at 5 15 25 35 45]
         [--n 8] [--material sand] [--out ranking.json]
 
 Runs LOOKAHEAD simulator episodes composed as ``python -m sandsim +la_task=<task> seed=<s>
@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from planners import Sweep, emd_mm  # noqa: E402

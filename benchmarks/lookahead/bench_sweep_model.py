@@ -1,6 +1,6 @@
 """Model gap: how well the paper's push model and the adaptive sweep model predict real sweeps.
 
-    python benchmarks/bench_sweep_model.py [--materials sand gravel grit wood_chips] [--seeds 0 1]
+    python benchmarks/lookahead/bench_sweep_model.py [--materials sand gravel grit wood_chips] [--seeds 0 1]
         [--sweeps 30] [--backend sim] [--save transitions.npz] [--load transitions.npz]
 
 Runs simulator episodes composed exactly as ``python -m sandsim`` would (``+task=<t> init=<i>
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from planners import HeightMap, Sweep, SweepModel, emd_mm, push  # noqa: E402

@@ -1,6 +1,6 @@
 """Planning + validation time of one sweep (IK, toppra, 1 kHz sampling, all checks), per robot model.
 
-    python benchmarks/bench_hardware.py [--sweeps 20] [--parity-volume 3e-4 --parity-sweeps 2]
+    python benchmarks/speed/bench_hardware.py [--sweeps 20] [--parity-volume 3e-4 --parity-sweeps 2]
 
 Random sweeps over the whole 0.5 m x 0.5 m workspace, each planned from the previous one's end
 configuration, with the default cell layout of conf/backend/hardware.yaml. With
@@ -64,7 +64,7 @@ def parity(volume_m3: float, sweeps: int) -> None:
 
     from sandsim.episode import run
 
-    conf = str(Path(__file__).resolve().parent.parent / "conf")
+    conf = str(Path(__file__).resolve().parents[2] / "conf")
     for backend in ("sim", "sim_franka"):
         with initialize_config_dir(config_dir=conf, version_base="1.3"):
             cfg = compose(config_name="config", overrides=[

@@ -1,0 +1,1 @@
+"""Robustness checks: random kills against the sweep checkpoints, random faults on the fake hardware path."""

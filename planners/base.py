@@ -150,6 +150,12 @@ class Planner:
         return ()
 
     @classmethod
+    def current_layout(cls, node: dict) -> dict:
+        """A stored config node of an older layout of this planner's settings mapped (in place) to the
+        current one; the node itself here (no planner of this base changed its layout)."""
+        return node
+
+    @classmethod
     def resolved_config(cls, node: dict, n_cells: int | None) -> dict:
         """This planner's config node (a plain dict, as ``summary.json`` stores it) as the planner reads
         it on a grid of ``n_cells`` cells (``None``: unknown): a copy, with ``auto`` at every
@@ -157,7 +163,7 @@ class Planner:
         POT up to 50 x 50 cells, so runs stored with ``solver: pot`` there are the same runs). A planner
         whose node changed its layout also maps older layouts to the current one here. Settings it
         lacks of :attr:`added_settings` are filled in with their value from before."""
-        node = fill_absent(copy.deepcopy(node), cls.added_settings)
+        node = fill_absent(cls.current_layout(copy.deepcopy(node)), cls.added_settings)
         if n_cells is None:
             return node
         for path in cls.solver_keys:

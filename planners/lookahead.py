@@ -45,7 +45,6 @@ blade at the table (it has no blade height).
 
 from __future__ import annotations
 
-import copy
 import inspect
 from collections import deque
 
@@ -170,14 +169,13 @@ class LookaheadPlanner(Planner):
         return (("ours", "name"), *(("ours", *k) for k in OursPlanner.result_irrelevant_keys(grading)))
 
     @classmethod
-    def resolved_config(cls, node: dict, n_cells: int | None) -> dict:
-        """As :meth:`Planner.resolved_config` (``ours.solver: auto`` resolved); a node of the layout
-        before ``planner.ours`` (OURS's settings flat in LOOKAHEAD's node, :data:`FLAT_OURS_KEYS`) is
-        read with them under ``ours``, the OURS that layout built."""
-        node = copy.deepcopy(node)
+    def current_layout(cls, node: dict) -> dict:
+        """A node of the layout before ``planner.ours`` (OURS's settings flat in LOOKAHEAD's node,
+        :data:`FLAT_OURS_KEYS`) with them under ``ours``, the OURS that layout built; so such a stored
+        run compares as the same run (:meth:`Planner.resolved_config`: ``ours.solver: auto`` resolved)."""
         if "ours" not in node and any(k in node for k in FLAT_OURS_KEYS):
             node["ours"] = {"_target_": "planners.OursPlanner", **{k: node.pop(k) for k in FLAT_OURS_KEYS if k in node}}
-        return super().resolved_config(node, n_cells)
+        return node
 
     def observe(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> None:
         """Record the model's error on one executed sweep, then fit it to what was observed."""

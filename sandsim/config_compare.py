@@ -15,7 +15,8 @@ import json
 from planners.base import Planner, fill_absent
 from planners.heightmap import Grid
 
-__all__ = ["NON_RESULT_KEYS", "METRIC_ONLY_KEYS", "ADDED_SETTINGS", "comparable_config", "config_differences", "planner_class"]
+__all__ = ["NON_RESULT_KEYS", "METRIC_ONLY_KEYS", "ADDED_SETTINGS", "comparable_config", "config_differences", "planner_class",
+           "reproducing_overrides"]
 
 #: top-level config keys that do not change an episode's result (ignored when comparing runs)
 NON_RESULT_KEYS = ("callbacks", "progress", "resume", "rerun", "checkpoint")
@@ -75,6 +76,28 @@ def comparable_config(config: dict) -> dict:
             if isinstance(parent, dict):
                 parent.pop(path[-1], None)
     return c
+
+
+def reproducing_overrides(config: dict) -> list[str]:
+    """The overrides that re-run a stored run made before some settings existed: each setting it lacks
+    (:data:`ADDED_SETTINGS`, the planner's :attr:`~planners.base.Planner.added_settings`) set to the
+    value it ran with, e.g. ``backend.spatula.wall_clearance_m=null`` (``python -m sandsim`` plus the
+    run's own overrides plus these re-runs it today)."""
+    def absent(node, path):
+        for key in path[:-1]:
+            node = node.get(key) if isinstance(node, dict) else None
+        return isinstance(node, dict) and path[-1] not in node
+
+    def value(v):
+        return "null" if v is None else json.dumps(v)
+
+    out = [f"{'.'.join(p)}={value(v)}" for p, v in ADDED_SETTINGS if absent(config, p)]
+    planner = config.get("planner")
+    if isinstance(planner, dict):
+        klass = planner_class(planner)
+        node = klass.current_layout(json.loads(json.dumps(planner, default=str)))
+        out += [f"planner.{'.'.join(p)}={value(v)}" for p, v in klass.added_settings if absent(node, p)]
+    return out
 
 
 def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:

@@ -53,6 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from sandsim.io import atomic_write_bytes, atomic_write_text
+from sandsim.config_compare import reproducing_overrides
 from sandsim.orchestration import comparable_config, config_differences
 
 __all__ = ["ReportError", "RunRecord", "collect_runs", "check_consistent", "build_tables", "write_report",
@@ -116,10 +117,15 @@ class RunRecord:
 
     @cached_property
     def overrides(self) -> list[str]:
-        """The job's command-line overrides without ``hydra`` keys (re-run: ``python -m sandsim <these>``)."""
+        """The job's command-line overrides without ``hydra`` keys (re-run: ``python -m sandsim <these>``),
+        followed by those of the settings added since it ran, set as it ran
+        (:func:`sandsim.config_compare.reproducing_overrides`)."""
         if self.path is None:
-            return [o for o in self.name.split() if not _is_hydra_override(o)]
-        return [o for o in (_overrides(self.path, sort=False) or ()) if not _is_hydra_override(o)]
+            given = [o for o in self.name.split() if not _is_hydra_override(o)]
+        else:
+            given = [o for o in (_overrides(self.path, sort=False) or ()) if not _is_hydra_override(o)]
+        keys = {o.split("=", 1)[0].lstrip("+~") for o in given}
+        return given + [o for o in reproducing_overrides(self.config or {}) if o.split("=", 1)[0] not in keys]
 
     @property
     def experiment(self) -> str:

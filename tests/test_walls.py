@@ -117,3 +117,18 @@ def test_a_stored_run_without_the_wall_settings_is_the_same_run():
     assert comparable_config(new) == comparable_config(old)
     new["backend"]["spatula"]["wall_clearance_m"] = 0.002
     assert comparable_config(new) != comparable_config(old)
+
+
+def test_the_overrides_that_re_run_a_run_stored_before_the_wall_settings():
+    from sandsim.config_compare import reproducing_overrides
+    old = {"planner": {"_target_": "planners.OursPlanner", "name": "ours"}, "backend": {"spatula": {"speed_mps": 0.25}}}
+    assert reproducing_overrides(old) == ["backend.spatula.wall_clearance_m=null",
+                                          "backend.spatula.wall_face_clearance_m=null",
+                                          "planner.along_walls_m=0.0", "planner.wall_clearance_m=0.002"]
+    flat_lookahead = {"planner": {"_target_": "planners.LookaheadPlanner", "alpha_plus": 1.0, "n_samples": 10}}
+    assert reproducing_overrides(flat_lookahead) == ["planner.ours.along_walls_m=0.0",
+                                                     "planner.ours.wall_clearance_m=0.002"]
+    new = {"planner": {"_target_": "planners.OursPlanner", "along_walls_m": 0.03, "wall_clearance_m": 0.002},
+           "backend": {"spatula": {"wall_clearance_m": 0.002, "wall_face_clearance_m": None}}}
+    assert reproducing_overrides(new) == []
+    assert reproducing_overrides({"planner": {"_target_": "planners.MaxOTPlanner"}, "backend": {}}) == []

@@ -32,18 +32,18 @@ from benchmarks.headroom.measure import collect  # noqa: E402
 #: issue 12's study, which ran the same episodes (same code, seeds and targets: seed 0 of sep2 from
 #: blob1 ends at 17.457 mm in both) on all 10 seeds of the rows Table II runs on 3
 RECORDS = ((ROOT / "benchmarks" / "reproduction" / "runs.csv", ("table1", "table2")),
-           (ROOT / "benchmarks" / "lookahead" / "runs.csv", ("la_sand",)))
+           (ROOT / "benchmarks" / "lookahead" / "runs.csv", ("la_sand", "la_materials")))
 
 
 def record_rows() -> dict:
-    """``{(task, init, seed): final EMD (mm)}`` of the records' shipped OURS on sand (:data:`RECORDS`,
-    the reproduction's where both have a row)."""
+    """``{(task, init, material, seed): final EMD (mm)}`` of the records' shipped OURS
+    (:data:`RECORDS`, the reproduction's where both have a row)."""
     out = {}
     for path, experiments in RECORDS:
         with open(path, newline="") as f:
             for r in csv.DictReader(f):
-                if r["planner"] == "ours" and r["material"] == "sand" and r["experiment"] in experiments:
-                    out.setdefault((r["task"], r["init"], int(r["seed"])), float(r["final_emd_mm"]))
+                if r["planner"] == "ours" and r["experiment"] in experiments:
+                    out.setdefault((r["task"], r["init"], r["material"], int(r["seed"])), float(r["final_emd_mm"]))
     return out
 
 
@@ -57,24 +57,25 @@ def table(eval_dir: Path, record_ring: dict | None = None) -> tuple[str, list[di
     rows = collect([eval_dir])
     groups = defaultdict(list)
     for r in rows:
-        groups[Path(r["run"]).parent.name].append(r)
+        groups[(Path(r["run"]).parent.name, r["task"], r["init"], r["material"])].append(r)
     lines = ["| row | planner | runs | median final EMD (mm) | record OURS (same seeds) | change | lower on | "
              "final/initial | ring share (record) | plan_ms median / worst |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for name, rs in sorted(groups.items()):
+    for (name, *_), rs in sorted(groups.items()):
         rs = sorted(rs, key=lambda r: r["seed"])
         mine = np.array([r["final_emd_mm"] for r in rs])
-        base = np.array([rec.get((r["task"], r["init"], int(r["seed"])), np.nan) for r in rs])
+        base = np.array([rec.get((r["task"], r["init"], r["material"], int(r["seed"])), np.nan) for r in rs])
         ok = np.isfinite(base)
         change = float(np.median(mine[ok]) / np.median(base[ok]) - 1) if ok.any() else float("nan")
         lower = int(np.sum(mine[ok] < base[ok]))
         ring = np.median([r["ring"] for r in rs])
         rring = ""
         if record_ring is not None:
-            vals = [record_ring.get((r["task"], r["init"], int(r["seed"]))) for r in rs]
+            vals = [record_ring.get((r["task"], r["init"], r["material"], int(r["seed"]))) for r in rs]
             vals = [v for v in vals if v is not None]
             rring = f" ({100 * np.median(vals):.1f} %)" if vals else ""
         ms = np.concatenate([plan_ms(Path(r["run"])) for r in rs])
-        label = f"{rs[0]['task']} from {rs[0]['init']}" + (" (no wall rule)" if "norule" in name else "")
+        label = f"{rs[0]['task']} from {rs[0]['init']}" + (f", {rs[0]['material']}" if rs[0]["material"] != "sand" else "") \
+            + (" (no wall rule)" if "norule" in name else "")
         lines.append(f"| {label} | {rs[0]['planner']} | {len(rs)} | {np.median(mine):.2f} | "
                      f"{np.median(base[ok]) if ok.any() else float('nan'):.2f} | {100 * change:+.1f} % | "
                      f"{lower} of {int(ok.sum())} | {np.median([r['ratio'] for r in rs]):.3f} | "
@@ -94,7 +95,7 @@ def main(argv=None) -> int:
         return 2
     record_ring = None
     if a.record_runs:
-        record_ring = {(r["task"], r["init"], int(r["seed"])): r["ring"] for r in collect([a.record_runs])
+        record_ring = {(r["task"], r["init"], r["material"], int(r["seed"])): r["ring"] for r in collect([a.record_runs])
                        if r["planner"] == "ours"}
     text, rows = table(a.eval_dir, record_ring)
     print(text, end="")

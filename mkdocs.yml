@@ -87,6 +87,8 @@ nav:
       - "Record: LOOKAHEAD": benchmarks/lookahead/README.md
       - "Record: oracle": benchmarks/oracle/README.md
       - "Record: planner headroom": benchmarks/headroom/README.md
+      - "Headroom: held-out table": benchmarks/headroom/eval.md
+      - "Headroom: tuning runs": benchmarks/headroom/tuning.md
   - API reference:
       - planners: api/planners.md
       - sandsim.envs: api/envs.md

@@ -31,7 +31,7 @@ from benchmarks.headroom.measure import collect  # noqa: E402
 #: the records of shipped OURS before issue 25 (commit 86e1169): the reproduction's Tables I/II, and
 #: issue 12's study, which ran the same episodes (same code, seeds and targets: seed 0 of sep2 from
 #: blob1 ends at 17.457 mm in both) on all 10 seeds of the rows Table II runs on 3
-RECORDS = ((ROOT / "benchmarks" / "reproduction" / "runs.csv", ("table1", "table2")),
+RECORDS = ((ROOT / "benchmarks" / "reproduction" / "runs.csv", ("table1", "table2", "letters")),
            (ROOT / "benchmarks" / "lookahead" / "runs.csv", ("la_sand", "la_materials")))
 
 
@@ -57,7 +57,8 @@ def table(eval_dir: Path, record_ring: dict | None = None) -> tuple[str, list[di
     rows = collect([eval_dir])
     groups = defaultdict(list)
     for r in rows:
-        groups[(Path(r["run"]).parent.name, r["task"], r["init"], r["material"])].append(r)
+        task = "letters" if str(r["task"]).startswith("letter_") else r["task"]   # the six as one row
+        groups[(Path(r["run"]).parent.name, task, r["init"], r["material"])].append(r)
     lines = ["| row | planner | runs | median final EMD (mm) | record OURS (same seeds) | change | lower on | "
              "final/initial | ring share (record) | plan_ms median / worst |", "|---|---|---|---|---|---|---|---|---|---|"]
     for (name, *_), rs in sorted(groups.items()):
@@ -74,7 +75,8 @@ def table(eval_dir: Path, record_ring: dict | None = None) -> tuple[str, list[di
             vals = [v for v in vals if v is not None]
             rring = f" ({100 * np.median(vals):.1f} %)" if vals else ""
         ms = np.concatenate([plan_ms(Path(r["run"])) for r in rs])
-        label = f"{rs[0]['task']} from {rs[0]['init']}" + (f", {rs[0]['material']}" if rs[0]["material"] != "sand" else "") \
+        task = "letters" if str(rs[0]["task"]).startswith("letter_") else rs[0]["task"]
+        label = f"{task} from {rs[0]['init']}" + (f", {rs[0]['material']}" if rs[0]["material"] != "sand" else "") \
             + (" (no wall rule)" if "norule" in name else "")
         lines.append(f"| {label} | {rs[0]['planner']} | {len(rs)} | {np.median(mine):.2f} | "
                      f"{np.median(base[ok]) if ok.any() else float('nan'):.2f} | {100 * change:+.1f} % | "

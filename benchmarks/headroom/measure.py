@@ -79,6 +79,8 @@ def run_numbers(run: Path) -> dict | None:
     ov = run / ".hydra" / "overrides.yaml"
     if ov.exists():
         overrides = " ".join(line[2:].strip() for line in ov.read_text().splitlines() if line.startswith("- "))
+    elif (run / "command.txt").exists():   # a trace.py run: the command that re-runs it
+        overrides = (run / "command.txt").read_text().strip()
     return {"run": str(run), "config": s.get("config", {}), "task": s.get("task"), "init": s.get("init"),
             "planner": s.get("planner"), "seed": s.get("seed"), "material": s.get("material"),
             "initial_emd_mm": float(s["initial_emd_mm"]), "final_emd_mm": e,

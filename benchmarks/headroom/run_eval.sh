@@ -31,3 +31,6 @@ fi
 # from uniform, seeds 0-4 (issue 12's la_materials grid, OURS only)
 "${PYTHON:-python}" -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 +experiment=la_materials planner=ours \
   backend=sim progress=false rerun.enabled=false hydra.sweep.dir="$OUT/ours_materials"
+# the six letters from blob1, seed 0 (the letters preset, OURS only)
+"${PYTHON:-python}" -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 +experiment=letters planner=ours \
+  backend=sim progress=false rerun.enabled=false hydra.sweep.dir="$OUT/ours_letters"

@@ -85,6 +85,9 @@ def main(argv=None) -> int:
         ep.planner = make(a.variant, ep.planner)
     ep.callbacks = [*ep.callbacks, Trace(a.out)]
     run_dir = a.run_dir or Path(tempfile.mkdtemp(prefix="trace_"))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    variant = f" --variant {a.variant}" if a.variant else ""
+    (run_dir / "command.txt").write_text(f"python benchmarks/headroom/trace.py OUT.jsonl{variant} -- {' '.join(overrides)}\n")
     from omegaconf import OmegaConf
     s = run_episode(ep, run_dir, OmegaConf.to_container(cfg, resolve=True))
     print(f"{s['final_emd_mm']:.2f} mm ({s['emd_ratio']:.3f}) -> {a.out}")

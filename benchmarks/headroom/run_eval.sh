@@ -22,6 +22,11 @@ run ours_norule_sep4_uniform +experiment=table2 task=sep4 init=uniform planner=o
 # other rows, no worse than 2 %
 run ours_gather_blob4 +experiment=table1 init=blob4 planner=ours
 run ours_gather_blob1 +experiment=table1 init=blob1 planner=ours
+run ours_gather_blob2 +experiment=table1 init=blob2 planner=ours
+run ours_gather_gaussian +experiment=table1 init=gaussian planner=ours
+# Table II's whole grid (3 seeds a row, as the record), OURS only
+"${PYTHON:-python}" -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 +experiment=table2 planner=ours \
+  backend=sim progress=false rerun.enabled=false hydra.sweep.dir="$OUT/ours_table2"
 # LOOKAHEAD (its OURS with the wall rule) on the separation rows, when there is time (--lookahead)
 if [ "${2:-}" = "--lookahead" ]; then
   run lookahead_sep2_blob1 +experiment=table2 task=sep2 init=blob1 planner=lookahead

@@ -464,7 +464,8 @@ class PlannerPolicy:
             the planner is shown the previous observation, its sweep and the new observation
             (:meth:`planners.Planner.observe`), as the CLI's episode does.
         seed: the episode's seed.
-        env: the environment (or a wrapper of it), in this process: the policy takes its grid and,
+        env: the environment (or a wrapper of it), in this process: the policy takes its grid, its
+            task's blade rule (:meth:`planners.Planner.set_task`: a grading task's planner knows it), and,
             for an observation of the environment's current state, the exact float64 maps behind
             it. Without it the planner sees the float32 maps, and its sweeps drift from the CLI's
             within a few steps in most episodes (the OT plan and the sampling see other numbers).
@@ -499,6 +500,9 @@ class PlannerPolicy:
 
     def __call__(self, obs: dict) -> PlannedAction:
         current, target = self._maps(obs)
+        ep = getattr(self._env, "_ep", None) if self._env is not None else None
+        if ep is not None:  # the task's blade rule, as the CLI's episode hands it (Planner.set_task)
+            self.planner.set_task(bool(getattr(ep.task, "grades", False)), ep.task.blade_height_m)
         if self.last_sweep is not None and self._last_map is not None:
             # what the last sweep did, as the CLI's episode shows it (Planner.observe; LOOKAHEAD adapts)
             self.planner.observe(self._last_map, self.last_sweep, current)

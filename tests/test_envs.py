@@ -257,6 +257,15 @@ def test_planner_policy_replays_an_adapting_planner(tmp_path):
     assert _env_emds(env, None, 0) == cli
 
 
+def test_planner_policy_replays_a_grading_episode(tmp_path):
+    """On +task=level the planner knows the task grades (Planner.set_task, as the CLI's episode does):
+    OURS's carry-through and its grading weight act, and the policy replays the CLI step for step."""
+    overrides = ["+task=level", "init=blob4", "planner=ours", "seed=0", "sweeps=6", "backend=push_model"]
+    cli = _cli_emds(tmp_path, *overrides)
+    env = gym.make(ENV_ID, overrides=overrides, success_emd_mm=0.0)
+    assert _env_emds(env, None, 0) == cli
+
+
 def test_planner_policy_replays_python_m_sandsim(tmp_path):
     out = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "sandsim", "+task=letter", "planner=ours", "backend=push_model",

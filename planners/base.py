@@ -29,7 +29,7 @@ import numpy as np
 from planners.ot import resolve_solver
 from tabletop.heightmap import DEFAULT_SPATULA_WIDTH_M, EmptyHeightMapError, HeightMap, Sweep
 
-__all__ = ["Planner", "TargetReached", "PlannerError", "NoReachableSweep", "LENGTH_TOL_M", "fill_absent"]
+__all__ = ["Planner", "TargetReached", "PlannerError", "NoReachableSweep", "LENGTH_TOL_M", "fill_absent", "key_parent"]
 
 #: Slack for comparing a sweep or edge length with ``delta_min`` (metres): cell centres computed as
 #: ``x0 + (i + 1/2) * res`` can lie a few 1e-17 m closer than ``res``, which must not make a
@@ -37,14 +37,20 @@ __all__ = ["Planner", "TargetReached", "PlannerError", "NoReachableSweep", "LENG
 LENGTH_TOL_M = 1e-9
 
 
+def key_parent(node, path: tuple[str, ...]) -> dict | None:
+    """The dict inside the nested ``node`` that holds (or would hold) the last key of ``path``;
+    ``None`` where the path's parent does not exist."""
+    for key in path[:-1]:
+        node = node.get(key) if isinstance(node, dict) else None
+    return node if isinstance(node, dict) else None
+
+
 def fill_absent(node: dict, settings) -> dict:
     """``node`` (changed in place and returned) with each ``(key path, value)`` of ``settings`` set
     where the path's parent exists and lacks the key (a setting added after the node was stored)."""
     for path, value in settings:
-        parent = node
-        for key in path[:-1]:
-            parent = parent.get(key) if isinstance(parent, dict) else None
-        if isinstance(parent, dict) and path[-1] not in parent:
+        parent = key_parent(node, path)
+        if parent is not None and path[-1] not in parent:
             parent[path[-1]] = value
     return node
 
@@ -167,10 +173,8 @@ class Planner:
         if n_cells is None:
             return node
         for path in cls.solver_keys:
-            parent = node
-            for key in path[:-1]:
-                parent = parent.get(key) if isinstance(parent, dict) else None
-            if isinstance(parent, dict) and parent.get(path[-1]) == "auto":
+            parent = key_parent(node, path)
+            if parent is not None and parent.get(path[-1]) == "auto":
                 parent[path[-1]] = resolve_solver("auto", n_cells)
         return node
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 import json
 
-from planners.base import Planner, fill_absent
+from planners.base import Planner, fill_absent, key_parent
 from planners.heightmap import Grid
 
 __all__ = ["NON_RESULT_KEYS", "METRIC_ONLY_KEYS", "ADDED_SETTINGS", "comparable_config", "config_differences", "planner_class",
@@ -70,10 +70,8 @@ def comparable_config(config: dict) -> dict:
         planner = c["planner"] = klass.resolved_config(planner, n_cells)
         task = c.get("task")
         for path in klass.result_irrelevant_keys(isinstance(task, dict) and task.get("blade") == "grade"):
-            parent = planner
-            for key in path[:-1]:
-                parent = parent.get(key) if isinstance(parent, dict) else None
-            if isinstance(parent, dict):
+            parent = key_parent(planner, path)
+            if parent is not None:
                 parent.pop(path[-1], None)
     return c
 
@@ -84,9 +82,8 @@ def reproducing_overrides(config: dict) -> list[str]:
     value it ran with, e.g. ``backend.spatula.wall_clearance_m=null`` (``python -m sandsim`` plus the
     run's own overrides plus these re-runs it today)."""
     def absent(node, path):
-        for key in path[:-1]:
-            node = node.get(key) if isinstance(node, dict) else None
-        return isinstance(node, dict) and path[-1] not in node
+        parent = key_parent(node, path)
+        return parent is not None and path[-1] not in parent
 
     def value(v):
         return "null" if v is None else json.dumps(v)

@@ -308,10 +308,9 @@ def keep_blade_inside(start_m, end_m, width_m: float, walls_m, keep_off_m: float
     hi = np.array([walls_m[1], walls_m[3]]) - half
     if face_keep_off_m is not None and face_keep_off_m != keep_off_m:
         extra = np.array([c, sn]) * (face_keep_off_m - keep_off_m)   # toward the wall the face drives at
-        ahead_hi = np.array([math.cos(yaw), math.sin(yaw)]) > 1e-12
-        ahead_lo = np.array([math.cos(yaw), math.sin(yaw)]) < -1e-12
-        hi = np.where(ahead_hi, hi - extra, hi)
-        lo = np.where(ahead_lo, lo + extra, lo)
+        n = np.array([math.cos(yaw), math.sin(yaw)])
+        hi = np.where(n > 1e-12, hi - extra, hi)
+        lo = np.where(n < -1e-12, lo + extra, lo)
     mid = (lo + hi) / 2
     lo, hi = np.minimum(lo, mid), np.maximum(hi, mid)  # a workspace narrower than the blade
     return np.clip(s, lo, hi), np.clip(e, lo, hi)

@@ -1,11 +1,12 @@
-"""Wall-hugging candidates and candidates scored as executed (planners.walls, issue 25)."""
+"""The wall rule (planners.walls, issue 25), the clearances, and the variants tried (benchmarks/headroom)."""
 
 import numpy as np
 import pytest
 
 from planners.heightmap import Grid, HeightMap, Sweep, keep_blade_inside
 from planners.push_model import push
-from planners.walls import executed, footprint_gaps_m, wall_hugging
+from benchmarks.headroom.variants import executed, wall_hugging
+from planners.walls import footprint_gaps_m
 
 WALLS = (0.0, 0.5, 0.0, 0.5)
 W = 0.07

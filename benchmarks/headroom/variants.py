@@ -8,7 +8,52 @@ from __future__ import annotations
 import numpy as np
 
 from planners.ours import OursPlanner
-from planners.walls import along_walls, executed, wall_hugging
+from planners.walls import along_walls, footprint_gaps_m
+from tabletop.heightmap import keep_blade_inside
+
+
+def executed(starts_m: np.ndarray, ends_m: np.ndarray, width_m: float, walls_m, clearance_m: float,
+             face_clearance_m: float | None = None, thickness_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The candidates as the tool runs them: each ``(start, end)`` through
+    :func:`~planners.heightmap.keep_blade_inside` with the walls ``walls_m = (x0, x1, y0, y1)``."""
+    s_out, e_out = np.empty_like(starts_m, dtype=float), np.empty_like(ends_m, dtype=float)
+    for k, (s, e) in enumerate(zip(starts_m, ends_m)):
+        s_out[k], e_out[k] = keep_blade_inside(s, e, width_m, walls_m, clearance_m, thickness_m,
+                                               face_keep_off_m=face_clearance_m)
+    return s_out, e_out
+
+
+def wall_hugging(starts_m: np.ndarray, ends_m: np.ndarray, width_m: float, walls_m, snap_m: float,
+                 clearance_m: float, min_along: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Wall-hugging variants ``(starts (K, 2), ends (K, 2))`` of the candidates: each translated
+    sideways until its blade side runs ``clearance_m`` off the wall (tried, not kept; README).
+
+    A candidate gets one for each wall that its footprint's side comes within ``(clearance_m,
+    snap_m]`` of while it runs along that wall (``|n . t| >= min_along`` for the wall's tangent ``t``,
+    so a sweep straight at a wall is not moved sideways): the candidate translated along the wall's
+    normal until that side runs ``clearance_m`` from it. Variants that would then leave the walls'
+    box on the other side are dropped (a workspace narrower than the move)."""
+    if snap_m <= clearance_m or len(starts_m) == 0:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    gaps = footprint_gaps_m(starts_m, ends_m, width_m, walls_m)
+    d = ends_m - starts_m
+    n = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    out_s, out_e = [], []
+    for w, (axis, sign) in enumerate(((0, -1.0), (0, 1.0), (1, -1.0), (1, 1.0))):
+        along = np.abs(n[:, 1 - axis])              # the wall's tangent is the other axis
+        pick = (gaps[:, w] > clearance_m + 1e-9) & (gaps[:, w] <= snap_m) & (along >= min_along)
+        if not pick.any():
+            continue
+        shift = np.zeros((int(pick.sum()), 2))
+        shift[:, axis] = sign * (gaps[pick, w] - clearance_m)
+        s, e = starts_m[pick] + shift, ends_m[pick] + shift
+        other = footprint_gaps_m(s, e, width_m, walls_m)
+        ok = np.all(other >= clearance_m - 1e-9, axis=1)
+        out_s.append(s[ok])
+        out_e.append(e[ok])
+    if not out_s:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    return np.concatenate(out_s), np.concatenate(out_e)
 
 
 class WallOurs(OursPlanner):

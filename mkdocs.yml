@@ -92,5 +92,5 @@ nav:
   - API reference:
       - planners: api/planners.md
       - sandsim.envs: api/envs.md
-      - sandsim.episode: api/episode.md
+      - sandsim.experiment.episode: api/episode.md
       - hardware: api/hardware.md

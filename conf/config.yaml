@@ -28,7 +28,7 @@ rerun:                   # a Rerun recording run.rrd in each run folder (python 
   max_particles: 20000   # particles drawn at most (an evenly strided subset)
 resume: true             # skip a job whose folder holds summary.json of the same config (multirun), and continue
                          # an interrupted episode from its folder's checkpoint.pkl (false: start over)
-checkpoint:              # after every sweep, checkpoint.pkl in the run folder (sandsim.checkpoint)
+checkpoint:              # after every sweep, checkpoint.pkl in the run folder (sandsim.experiment.checkpoint)
   enabled: true
   keep: latest           # latest | all (all: also checkpoints/sweep_NNNN.pkl, one per sweep)
 
@@ -37,7 +37,7 @@ hydra:
     chdir: false
   callbacks:
     tally:               # after a multirun: finished / failed / unfinished counts
-      _target_: sandsim.orchestration.MultirunTally
+      _target_: sandsim.experiment.orchestration.MultirunTally
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${oc.select:task.name,no-task}_${planner.name}_${init.name}_s${seed}
   sweep:

@@ -16,7 +16,7 @@ What a planner declares, beside planning (a new planner overrides what applies t
 * :meth:`Planner.ot_problems`: the transport problems one step solves (the episode's memory check);
 * :meth:`Planner.result_irrelevant_keys` and :meth:`Planner.resolved_config`: which of its settings
   cannot change a task's result, and its config node as it reads it on a given grid (``solver: auto``
-  resolved, older layouts of the node in the current one); :func:`sandsim.config_compare.comparable_config`
+  resolved, older layouts of the node in the current one); :func:`sandsim.experiment.config_compare.comparable_config`
   asks them when it decides whether two runs are the same run.
 """
 
@@ -133,7 +133,7 @@ class Planner:
 
     def set_task(self, grading: bool, blade_for=None) -> None:
         """How the task executes the sweeps this planner plans; the episode calls it once, after
-        building the planner (:func:`sandsim.episode.build`), and so should any other caller that
+        building the planner (:func:`sandsim.experiment.episode.build`), and so should any other caller that
         runs a task's sweeps (a planner is not grading until told).
 
         Args:
@@ -151,7 +151,7 @@ class Planner:
     def result_irrelevant_keys(cls, grading: bool) -> tuple[tuple[str, ...], ...]:
         """The settings of this planner's config node that cannot change the result of a task that
         grades (``grading=True``, ``+task=level``) or shapes (``False``), as key paths inside the node
-        (``("alpha_minus_grade",)``, ``("ours", "name")``). :func:`sandsim.config_compare.comparable_config`
+        (``("alpha_minus_grade",)``, ``("ours", "name")``). :func:`sandsim.experiment.config_compare.comparable_config`
         leaves them out, so a run made before one of them existed is the same run. None here."""
         return ()
 

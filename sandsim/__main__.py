@@ -7,7 +7,7 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
-from sandsim.cli_checks import CONF_DIR
+from sandsim.experiment.cli_checks import CONF_DIR
 
 
 def remove_unused_run_dir(out_dir, job_name: str) -> bool:
@@ -42,8 +42,8 @@ def run_command(cfg: DictConfig, output_dir, job_name: str = "__main__", multiru
     state is read here): runs the episode; a configuration error prints one line ``sandsim: error:``,
     removes the folder when it holds only Hydra's own files (not in a multirun) and exits with status
     2; a world error exits with status 3."""
-    from sandsim.episode import ConfigError
-    from sandsim.orchestration import run_job
+    from sandsim.experiment.episode import ConfigError
+    from sandsim.experiment.orchestration import run_job
     from sandsim.world import WorldError
 
     try:
@@ -72,7 +72,7 @@ def cli(argv: list[str] | None = None) -> None:
     """The command line ``python -m sandsim ARGS``: ``cli(ARGS)`` checks ``argv`` (default
     ``sys.argv[1:]``) and runs Hydra's app on it in this process; it ends, as the command does, with
     :class:`SystemExit` on an error (status 2: a configuration error, one ``sandsim: error:`` line)."""
-    from sandsim.cli_checks import check_or_exit
+    from sandsim.experiment.cli_checks import check_or_exit
 
     argv = sys.argv[1:] if argv is None else list(argv)
     check_or_exit(argv)

@@ -34,9 +34,9 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from planners.base import PlannerError, TargetReached
-from sandsim.episode import ConfigError
-from sandsim.io import atomic_save_npz, atomic_write_json, atomic_write_text
-from sandsim.orchestration import comparable_config, config_differences
+from sandsim.experiment.episode import ConfigError
+from tabletop.io import atomic_save_npz, atomic_write_json, atomic_write_text
+from sandsim.experiment.orchestration import comparable_config, config_differences
 from sandsim.world import WorldError
 
 __all__ = ["write_dataset", "run_episode_transitions", "DATASET_KEYS", "INDEX_HEADER"]
@@ -205,8 +205,8 @@ def main(cfg: DictConfig) -> None:
 
 
 def check_or_exit(argv: list[str]) -> None:
-    """The CLI's check for mistyped keys (:mod:`sandsim.cli_checks`), knowing the dataset's own keys."""
-    from sandsim.cli_checks import config_error_message
+    """The CLI's check for mistyped keys (:mod:`sandsim.experiment.cli_checks`), knowing the dataset's own keys."""
+    from sandsim.experiment.cli_checks import config_error_message
 
     msg = config_error_message([a for a in argv if a.split("=", 1)[0].lstrip("+~") not in DATASET_KEYS])
     if msg:

@@ -10,7 +10,7 @@ Registered on import::
 
 The environment composes the CLI's Hydra config (``conf/``, the same defaults: ``backend=sim``) from
 keyword arguments and/or a list of overrides, and builds every episode with
-:func:`sandsim.episode.build` and :func:`sandsim.episode.start_episode`, as ``python -m sandsim``
+:func:`sandsim.experiment.episode.build` and :func:`sandsim.experiment.episode.start_episode`, as ``python -m sandsim``
 does; each ``reset`` builds a fresh world, so an episode starts exactly as the CLI's run of that seed.
 
 * **Observation**: ``Dict(height, target, sweeps_left)``: the current and the target height map
@@ -42,7 +42,7 @@ does; each ``reset`` builds a fresh world, so an episode starts exactly as the C
 Backends: ``push_model`` and ``sim``. A simulator environment owns its world (a new one per
 episode); Taichi starts in the process that first resets one (never at construction, so
 ``AsyncVectorEnv``'s probe environment in the parent starts none), and the simulator environments
-of one process share its one Taichi runtime, on one arch (:mod:`sandsim.sim.runtime`).
+of one process share its one Taichi runtime, on one arch (:mod:`sandsim.world.sim.runtime`).
 ``gymnasium.make_vec(..., vectorization_mode="async")`` gives every environment a process and a
 runtime of its own, as the multirun gives every job one. Taichi cannot run in a process forked from
 one that has started it (it hangs); a simulator environment there raises, and
@@ -64,7 +64,7 @@ from gymnasium.error import ResetNeeded
 from omegaconf import DictConfig, OmegaConf
 
 from planners.base import Planner
-from sandsim.episode import ConfigError, Episode, available, build, episode_rngs, measure, start_episode
+from sandsim.experiment.episode import ConfigError, Episode, available, build, episode_rngs, measure, start_episode
 from sandsim.world import WorldError
 from tabletop.heightmap import Grid, HeightMap, Sweep
 
@@ -77,7 +77,7 @@ CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 #: reward options: the EMD decrease per step (mm) or the negative EMD after the step (mm)
 REWARDS = ("emd_decrease", "negative_emd")
 #: the backends the environment runs on, by ``_target_``
-ENV_BACKENDS = {"push_model": "sandsim.backends.push_model.PushModelWorld", "sim": "sandsim.backends.sim.SimWorld"}
+ENV_BACKENDS = {"push_model": "sandsim.world.backends.push_model.PushModelWorld", "sim": "sandsim.world.backends.sim.SimWorld"}
 #: config groups chosen by name (``task`` and ``nominal`` have no default: they are appended, ``+task=``)
 GROUPS = ("task", "nominal", "init", "planner", "backend", "material")
 APPENDED_GROUPS = ("task", "nominal")
@@ -138,7 +138,7 @@ def compose_config(overrides=()) -> DictConfig:
     """The CLI's config (``conf/config.yaml`` and its defaults) composed with ``overrides`` (Hydra
     syntax, as on the command line). Works inside a running Hydra app too (its state is restored).
 
-    Raises :class:`~sandsim.episode.ConfigError` naming the valid keys or options for a mistyped one."""
+    Raises :class:`~sandsim.experiment.episode.ConfigError` naming the valid keys or options for a mistyped one."""
     from hydra import compose, initialize_config_dir
 
     overrides = [str(o) for o in overrides]
@@ -162,7 +162,7 @@ def compose_config(overrides=()) -> DictConfig:
 
 
 def _compose_message(overrides: list[str], exc: Exception) -> str:
-    from sandsim.cli_checks import config_error_message
+    from sandsim.experiment.cli_checks import config_error_message
 
     try:
         msg = config_error_message(overrides)
@@ -431,7 +431,7 @@ def render_maps(current_m: np.ndarray, target_m: np.ndarray, cell_px: int = 8, g
 
 # -- planners as policies ---------------------------------------------------------------------------
 def _make_planner(planner, settings: dict) -> Planner:
-    from sandsim.episode import _instantiate
+    from sandsim.experiment.episode import _instantiate
 
     if isinstance(planner, Planner):
         if settings:
@@ -452,7 +452,7 @@ def _make_planner(planner, settings: dict) -> Planner:
 class PlannerPolicy:
     """A sandsim planner as a policy: ``policy(obs) -> action``.
 
-    Seeded like the CLI's planner sampling (:func:`sandsim.episode.episode_rngs`): driving
+    Seeded like the CLI's planner sampling (:func:`sandsim.experiment.episode.episode_rngs`): driving
     ``env.reset(seed=s)`` with ``PlannerPolicy(planner, seed=s, env=env)`` replays the sweeps of
     ``python -m sandsim ... planner=<planner> seed=s`` (one policy per episode; its generator is drawn
     from once per call, as the CLI draws once per sweep).
@@ -524,7 +524,7 @@ class PlannerPolicy:
 
 
 def _after_fork_in_child() -> None:
-    runtime = sys.modules.get("sandsim.sim.runtime")
+    runtime = sys.modules.get("sandsim.world.sim.runtime")
     if runtime is not None and runtime.current_arch() is not None:
         _FORK["taichi_inherited"] = True
 

@@ -52,9 +52,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sandsim.io import atomic_write_bytes, atomic_write_text
-from sandsim.config_compare import reproducing_overrides
-from sandsim.orchestration import comparable_config, config_differences
+from tabletop.io import atomic_write_bytes, atomic_write_text
+from sandsim.experiment.config_compare import reproducing_overrides
+from sandsim.experiment.orchestration import comparable_config, config_differences
 
 __all__ = ["ReportError", "RunRecord", "collect_runs", "check_consistent", "build_tables", "write_report",
            "main", "PLANNER_LABELS", "PAPER_RATIOS", "paper_comparison", "ratio_of_medians"]
@@ -119,7 +119,7 @@ class RunRecord:
     def overrides(self) -> list[str]:
         """The job's command-line overrides without ``hydra`` keys (re-run: ``python -m sandsim <these>``),
         followed by those of the settings added since it ran, set as it ran
-        (:func:`sandsim.config_compare.reproducing_overrides`)."""
+        (:func:`sandsim.experiment.config_compare.reproducing_overrides`)."""
         if self.path is None:
             given = [o for o in self.name.split() if not _is_hydra_override(o)]
         else:

@@ -48,8 +48,8 @@ class Check:
 
 
 def _scene(material, **kw):
-    from sandsim.sim import Scene
-    from sandsim.sim.runtime import current_arch
+    from sandsim.world.sim import Scene
+    from sandsim.world.sim.runtime import current_arch
 
     kw.setdefault("arch", current_arch() or "cpu")  # the architecture main() started (arch=...)
     return Scene(material, **kw)
@@ -60,7 +60,7 @@ def lifted_cylinder_pile(material="sand", seed: int = 0, n_particles: int = 4000
     """A pile made by the lifting-cylinder method: ``n_particles`` fill a tube of ``radius_m``
     standing on the table, settle in it for 0.3 s, then the tube rises at ``lift_speed_mps`` and
     the material flows out under its edge into a cone. Returns the settled :class:`Scene`."""
-    from sandsim.sim.spawn import spawn_cylinder
+    from sandsim.world.sim.spawn import spawn_cylinder
 
     scene = _scene(material)
     rng = np.random.default_rng([seed, 11])
@@ -84,7 +84,7 @@ def lifted_cylinder_pile(material="sand", seed: int = 0, n_particles: int = 4000
 
 def pile_checks(scene, rest_s: float = 1.0) -> list[Check]:
     """Invariants and the angle of repose of a settled pile (see the module docstring)."""
-    from sandsim.sim.analysis import angle_of_repose_deg
+    from sandsim.world.sim.analysis import angle_of_repose_deg
 
     m = scene.material
     x = scene.positions()
@@ -136,8 +136,8 @@ def column_collapse(material="sand", aspect: float = 3.0, radius_m: float = 0.04
     Returns ``{'aspect', 'R0', 'H0', 'Rinf', 'runout'}`` with ``runout = (R_inf - R0) / R0``;
     ``H0`` is measured on the settled column and ``R_inf`` is the radius holding 99 % of the
     grains plus one grain radius."""
-    from sandsim.sim.analysis import runout_radius_m
-    from sandsim.sim.spawn import spawn_cylinder
+    from sandsim.world.sim.analysis import runout_radius_m
+    from sandsim.world.sim.spawn import spawn_cylinder
 
     scene = _scene(material, grid=Grid.for_workspace((1.0, 1.0), 0.02), z_max_m=1.0)
     m = scene.material
@@ -162,7 +162,7 @@ def collapse_checks(material="sand", aspects=(2.0, 3.0, 4.5, 6.0), radius_m: flo
     """The runout law fitted per seed (``len(aspects)`` columns each, packed from the seed's
     random jitter); the checks take the median exponent and prefactor over the seeds (a single
     seed's fit moved by 0.16 in the prefactor from seed to seed)."""
-    from sandsim.sim.analysis import fit_power_law
+    from sandsim.world.sim.analysis import fit_power_law
 
     fits, detail = [], {}
     for seed in seeds:
@@ -184,7 +184,7 @@ def collapse_checks(material="sand", aspects=(2.0, 3.0, 4.5, 6.0), radius_m: flo
 def sweep_checks(material="sand", seed: int = 0) -> list[Check]:
     """A 7 cm spatula swept 0.15 m through a settled blob: the sensed height-map centroid moves
     along the sweep direction, and the sensed volume stays within 15 %."""
-    from sandsim.inits import InitialDistribution
+    from sandsim.tasks.inits import InitialDistribution
 
     scene = _scene(material)
     init = InitialDistribution("blob1", seed=seed, pile_radius_m=0.08, jitter_m=0.0)
@@ -221,8 +221,8 @@ def wall_checks(material="sand", seed: int = 0, clearance_m: float = 0.002,
     out of the box), the sensed volume within
     15 %, and the along-wall sweep takes at least half of the grains whose centres lie within 12 mm of
     that wall along the middle of its path (what the heap left against the wall)."""
-    from sandsim.inits import InitialDistribution
-    from sandsim.sim.scene import SpatulaParams
+    from sandsim.tasks.inits import InitialDistribution
+    from sandsim.world.sim.scene import SpatulaParams
 
     spatula = SpatulaParams(wall_clearance_m=clearance_m, wall_face_clearance_m=face_clearance_m)
     scene = _scene(material, spatula=spatula)
@@ -265,7 +265,7 @@ def main(argv=None) -> int:
         print(f"sandsim.validate: unknown option(s) {unknown}; usage: python -m sandsim.validate "
               f"[material=<name>|all] [seed=0] [quick=false] [arch=cpu]", file=sys.stderr)
         return 2
-    from sandsim.sim import ensure_taichi, material_names
+    from sandsim.world.sim import ensure_taichi, material_names
 
     names = material_names()
     material = args.get("material", "sand")

@@ -299,7 +299,7 @@ def keep_blade_inside(start_m, end_m, width_m: float, walls_m, keep_off_m: float
     back to one, keeps only ``keep_off_m``.
 
     The simulator executes every sweep this way
-    (:func:`sandsim.sim.scene.sweep_tool_path`); the sweep model predicts it (:mod:`planners.sweep_model`)."""
+    (:func:`sandsim.world.sim.scene.sweep_tool_path`); the sweep model predicts it (:mod:`planners.sweep_model`)."""
     s, e = np.array(start_m, float), np.array(end_m, float)
     yaw = math.atan2(e[1] - s[1], e[0] - s[0]) if yaw_rad is None else yaw_rad
     c, sn = abs(math.cos(yaw)), abs(math.sin(yaw))

@@ -3,7 +3,7 @@ import os
 # One Taichi thread per test process (the simulator gives bit-identical results on any number of threads,
 # tests/test_sim.py checks it), so that `pytest -n 2` uses both cores without oversubscribing them.
 os.environ.setdefault("SANDSIM_TAICHI_THREADS", "1")
-# Settled piles are cached (sandsim.sim.pile_cache) in a folder of this test run, not the user's cache.
+# Settled piles are cached (sandsim.world.sim.pile_cache) in a folder of this test run, not the user's cache.
 if "SANDSIM_CACHE_DIR" not in os.environ:
     import tempfile
 

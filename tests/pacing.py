@@ -2,7 +2,7 @@
 
 import time
 
-from sandsim.episode import EpisodeCallback
+from sandsim.experiment.episode import EpisodeCallback
 
 
 class Pace(EpisodeCallback):

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from sandsim.cli_checks import compose_command_line
+from sandsim.experiment.cli_checks import compose_command_line
 
 ROOT = Path(__file__).resolve().parent.parent
 SWEEPS = 5

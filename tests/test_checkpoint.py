@@ -12,7 +12,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from sandsim.episode import EpisodeCallback, build, run_episode
+from sandsim.experiment.episode import EpisodeCallback, build, run_episode
 
 ROOT = Path(__file__).resolve().parent.parent
 PUSH = ["+task=letter", "planner=ours", "backend=push_model", "progress=false", "rerun.enabled=false", "sweeps=10"]

@@ -1,4 +1,4 @@
-"""The episode CLI and sandsim.episode.run on the push-model world."""
+"""The episode CLI and sandsim.experiment.episode.run on the push-model world."""
 
 import csv
 import json
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
-from sandsim.episode import ConfigError, METRICS_HEADER, build, run
+from sandsim.experiment.episode import ConfigError, METRICS_HEADER, build, run
 
 ROOT = Path(__file__).resolve().parent.parent
 CONF = str(ROOT / "conf")
@@ -141,7 +141,7 @@ BAD_INPUTS = [
     (["+task=level", "metrics.grade_tolerance_m=0"], "metrics.grade_tolerance_m=0"),
     (["+task=level", "backend=sim", "task.region_m=[0,0.6,0,0.5]"], "task.region_m=[0.0, 0.6, 0.0, 0.5] leaves"),
     (["+task=level", "backend=sim", "task.slope_deg=5"], "allow at most 0.95 deg"),
-    # maps too large (sandsim.limits): more cells than any map may have, more memory than there is
+    # maps too large (sandsim.experiment.limits): more cells than any map may have, more memory than there is
     (["+task=gather", "workspace.size_m=[1000,1000]", "workspace.resolution_m=0.001"],
      "makes 1e+12 cells, more than the 1,000,000 a height map may have: use a coarser workspace.resolution_m"),
     (["+task=level", "workspace.size_m=[4,4]", "workspace.resolution_m=0.005", "planner.solver=pot"],
@@ -232,7 +232,7 @@ def test_image_task_cli(tmp_path):
 
 def test_target_reached_stops_early(tmp_path):
     from planners.heightmap import HeightMap
-    from sandsim.episode import run_episode
+    from sandsim.experiment.episode import run_episode
 
     ep = build(_cfg("+task=gather", "sweeps=5"))
 
@@ -250,7 +250,7 @@ def test_target_reached_stops_early(tmp_path):
 
 
 def test_world_error_keeps_metrics(tmp_path):
-    from sandsim.episode import run_episode
+    from sandsim.experiment.episode import run_episode
     from sandsim.world import WorldError
 
     ep = build(_cfg("+task=gather", "sweeps=6"))

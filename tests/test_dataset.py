@@ -12,7 +12,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from sandsim.dataset import INDEX_HEADER, shard_name, write_dataset
-from sandsim.episode import ConfigError
+from sandsim.experiment.episode import ConfigError
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -16,7 +16,7 @@ from hydra import initialize_config_dir
 
 from planners.base import PlannerError
 from sandsim.envs import ENV_ID, PlannedAction, PlannerPolicy, ShapingEnv, action_to_sweep, compose_config, sweep_to_action
-from sandsim.episode import ConfigError, EpisodeCallback, run
+from sandsim.experiment.episode import ConfigError, EpisodeCallback, run
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL_SIM = dict(backend="sim", volume_m3=3e-4)
@@ -52,7 +52,7 @@ def _cli_emds(tmp_path, *overrides):
     """The EMD sequence (exact floats) of the CLI's episode function on ``overrides``."""
     cfg = compose_config(["progress=false", "rerun.enabled=false", *overrides])
     rec = _Recorder()
-    from sandsim.episode import build, run_episode
+    from sandsim.experiment.episode import build, run_episode
 
     ep = build(cfg)
     ep.callbacks.append(rec)

@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 from hardware.faults import CAMERA_FAULTS, KINDS, ROBOT_FAULTS, FaultSchedule, SensorFault
 from hardware.sensors import DepthHeightMapSource
 from planners.heightmap import Grid
-from sandsim.episode import ConfigError, build, run
+from sandsim.experiment.episode import ConfigError, build, run
 from sandsim.world import WorldError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -111,7 +111,7 @@ def test_too_many_bad_frames_under_recover(tmp_path):
 def test_a_recovered_robot_plans_the_next_sweep_from_where_it_stopped(tmp_path):
     ep = build(_fault("reflex", "recover", "sweeps=3", "backend.fake.faults.at_fraction=0.4"))
     robot = ep.world.robot
-    from sandsim.episode import run_episode
+    from sandsim.experiment.episode import run_episode
 
     run_episode(ep, tmp_path)
     assert len(robot.commands) == 3 and robot.fault is None

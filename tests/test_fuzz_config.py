@@ -37,7 +37,7 @@ from hypothesis import HealthCheck, given, seed, settings, strategies as st
 from omegaconf import OmegaConf
 
 from sandsim.__main__ import cli, run_command
-from sandsim.cli_checks import FINITE, check_or_exit
+from sandsim.experiment.cli_checks import FINITE, check_or_exit
 
 ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
@@ -85,7 +85,7 @@ def _leaves(node, prefix: str):
 def _group_keys(group: str, option: str) -> list[tuple[str, object]]:
     node = OmegaConf.to_container(OmegaConf.load(CONF / group / f"{option}.yaml"), resolve=False)
     if "defaults" in node and group == "planner":  # a planner built on another (planner.ours): as composed
-        from sandsim.cli_checks import compose_command_line
+        from sandsim.experiment.cli_checks import compose_command_line
 
         cfg, _ = compose_command_line(["+task=gather", f"planner={option}"])
         node = OmegaConf.to_container(cfg.planner, resolve=False)
@@ -442,7 +442,7 @@ def test_a_multirun_command_line_is_refused_before_any_job(tmp_path, args, needl
 ])
 def test_the_environment_refuses_numbers_that_are_not_finite(settings, needle):
     from sandsim.envs import ShapingEnv
-    from sandsim.episode import ConfigError
+    from sandsim.experiment.episode import ConfigError
 
     with pytest.raises(ConfigError, match=re.escape(f"{needle} {FINITE}")):
         ShapingEnv(task="gather", backend="push_model", **settings)
@@ -450,7 +450,7 @@ def test_the_environment_refuses_numbers_that_are_not_finite(settings, needle):
 
 def test_a_planner_policy_refuses_numbers_that_are_not_finite():
     from sandsim.envs import PlannerPolicy
-    from sandsim.episode import ConfigError
+    from sandsim.experiment.episode import ConfigError
 
     with pytest.raises(ConfigError, match=re.escape(f"planner.alpha_plus=inf {FINITE}")):
         PlannerPolicy("ours", alpha_plus=float("inf"))
@@ -460,8 +460,8 @@ def test_a_planner_policy_refuses_numbers_that_are_not_finite():
 
 def test_a_callback_that_is_no_group_is_refused_in_one_line():
     """``+callbacks.x=1`` (drawn once the fuzzing drew other keys) was a traceback from Hydra's instantiate."""
-    from sandsim.cli_checks import compose_command_line
-    from sandsim.episode import ConfigError, check_config
+    from sandsim.experiment.cli_checks import compose_command_line
+    from sandsim.experiment.episode import ConfigError, check_config
 
     cfg, msg = compose_command_line(["+task=gather", "+callbacks.x=1"])
     assert msg is None
@@ -472,7 +472,7 @@ def test_a_callback_that_is_no_group_is_refused_in_one_line():
 # -- the shipped configuration -------------------------------------------------------------------------
 
 def test_no_shipped_config_needs_a_number_that_is_not_finite():
-    from sandsim.cli_checks import non_finite
+    from sandsim.experiment.cli_checks import non_finite
 
     files = sorted(CONF.rglob("*.yaml"))
     assert len(files) > 40
@@ -486,8 +486,8 @@ def test_no_shipped_config_needs_a_number_that_is_not_finite():
 def test_every_shipped_option_passes_the_checks(override):
     """The types every constructor declares match the shipped defaults (the simulator's and the robot's
     too, checked without building them)."""
-    from sandsim.cli_checks import compose_command_line
-    from sandsim.episode import check_config
+    from sandsim.experiment.cli_checks import compose_command_line
+    from sandsim.experiment.episode import check_config
 
     cfg, msg = compose_command_line([override] if override.startswith("+task") else ["+task=gather", override])
     assert msg is None

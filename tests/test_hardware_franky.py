@@ -47,7 +47,7 @@ def sim_host():
 
 
 def test_franky_episode_against_franky_sim(sim_host, tmp_path):
-    from sandsim.episode import build, run_episode
+    from sandsim.experiment.episode import build, run_episode
 
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         cfg = compose(config_name="config", overrides=[

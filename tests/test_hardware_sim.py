@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hardware.timing import DT_S
-from sandsim.episode import build, run_episode
+from sandsim.experiment.episode import build, run_episode
 from tests.test_hardware_world import _cfg
 
 pytest.importorskip("taichi")

@@ -12,10 +12,10 @@ from hardware.robots import HardwareUnavailable
 from hardware.sensors import render_depth
 from planners.heightmap import Grid, HeightMap, Sweep
 from planners.push_model import push
-from sandsim.backends.hardware import HardwareWorld
-from sandsim.episode import ConfigError, build, run, run_episode
-from sandsim.inits import InitialDistribution
-from sandsim.sensing import pinhole_intrinsics
+from sandsim.world.backends.hardware import HardwareWorld
+from sandsim.experiment.episode import ConfigError, build, run, run_episode
+from sandsim.tasks.inits import InitialDistribution
+from tabletop.sensing import pinhole_intrinsics
 from sandsim.world import WorldError
 
 CONF = str(Path(__file__).resolve().parent.parent / "conf")

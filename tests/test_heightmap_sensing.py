@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from planners.heightmap import Grid, HeightMap, Sweep
-from sandsim.sensing import HeightMapFuser, depth_to_points, pinhole_intrinsics, transform_points
+from tabletop.sensing import HeightMapFuser, depth_to_points, pinhole_intrinsics, transform_points
 
 
 def test_grid_geometry(grid):

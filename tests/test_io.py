@@ -1,4 +1,4 @@
-"""Crash-safe result files (sandsim.io): atomic replaces keep the umask's permissions."""
+"""Crash-safe result files (tabletop.io): atomic replaces keep the umask's permissions."""
 
 import os
 import stat
@@ -6,7 +6,7 @@ import stat
 import numpy as np
 import pytest
 
-from sandsim.io import CsvAppender, atomic_save_npz, atomic_write_json, atomic_write_text
+from tabletop.io import CsvAppender, atomic_save_npz, atomic_write_json, atomic_write_text
 
 
 def _mode(path) -> int:

@@ -176,14 +176,41 @@ def test_old_paths_name_the_same_objects():
     import hardware.errors
     import planners
     import planners.heightmap
-    import sandsim.sensing
+    import tabletop.sensing
     import sandsim.world
     import tabletop
 
     assert sandsim.world.WorldError is tabletop.WorldError
     assert issubclass(hardware.errors.HardwareError, tabletop.WorldError)
-    for name in sandsim.sensing.__all__:
-        assert getattr(sandsim.sensing, name) is getattr(tabletop, name)
+    for name in tabletop.sensing.__all__:
+        assert getattr(tabletop.sensing, name) is getattr(tabletop, name)
     for name in planners.heightmap.__all__:
         assert getattr(planners.heightmap, name) is getattr(tabletop, name)
     assert planners.HeightMap is tabletop.HeightMap and planners.Sweep is tabletop.Sweep
+
+
+#: sandsim's own rooms, from the ground up (issue 27: the tree shows the architecture), each with the
+#: rooms it may import besides itself; ``sandsim`` is the top: the commands (``python -m sandsim``,
+#: sandsim.validate, sandsim.report, sandsim.dataset) and sandsim.envs, which may import every room
+SANDSIM_ROOMS = {
+    "sandsim.tasks": set(),
+    "sandsim.world": {"sandsim.tasks"},
+    "sandsim.experiment": {"sandsim.tasks", "sandsim.world"},
+}
+
+
+def _room(module: str) -> str:
+    return next((r for r in SANDSIM_ROOMS if module == r or module.startswith(r + ".")), "sandsim")
+
+
+def test_sandsims_rooms_point_one_way():
+    wrong = sorted(f"{m} -> {t}" for m, edges in import_graph().items() if m.split(".")[0] == "sandsim"
+                   for t in edges if t.split(".")[0] == "sandsim" and _room(m) != "sandsim"
+                   and _room(t) != _room(m) and _room(t) not in SANDSIM_ROOMS[_room(m)])
+    assert wrong == []
+
+
+def test_sandsims_top_holds_only_the_commands_and_the_environment():
+    top = {m for m in module_names() if m.split(".")[0] == "sandsim" and _room(m) == "sandsim"}
+    assert top == {"sandsim", "sandsim.__main__", "sandsim.envs", "sandsim.validate", "sandsim.report",
+                   "sandsim.dataset"}

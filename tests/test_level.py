@@ -5,7 +5,7 @@ import pytest
 
 from planners.heightmap import Grid, HeightMap
 from planners.metrics import grade_errors
-from sandsim.inits import InitialDistribution
+from sandsim.tasks.inits import InitialDistribution
 from sandsim.tasks import Level
 
 GRID = Grid.for_workspace((1.0, 1.0), 0.02)
@@ -148,7 +148,7 @@ def test_level_episode_grades_scales_the_budget_with_the_area_and_lowers_ours_ov
     import json
 
     from benchmarks.comparison.eval_push_model import compose
-    from sandsim.episode import build, run_episode
+    from sandsim.experiment.episode import build, run_episode
 
     overrides = ["+task=level", "init=blob4", "planner=ours", "backend=push_model", "progress=false",
                  "workspace.size_m=[1.0,1.0]", "workspace.resolution_m=0.02", "volume_m3=4e-3"]
@@ -167,7 +167,7 @@ def test_level_episode_grades_scales_the_budget_with_the_area_and_lowers_ours_ov
 def test_grading_sweep_raises_the_simulated_and_the_robot_blade():
     from hardware.errors import PlanningError
     from hardware.path import SweepGeometry, cartesian_segments
-    from sandsim.sim.scene import SpatulaParams, sweep_tool_path
+    from sandsim.world.sim.scene import SpatulaParams, sweep_tool_path
 
     sweep = _sweep([0.1, 0.2], [0.3, 0.2], blade_height_m=0.005)
     sp = SpatulaParams()

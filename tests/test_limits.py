@@ -1,5 +1,5 @@
 """Large worksites refused before the run (issue 13): the grid cap, the OT solvers' memory, the
-simulator's finest map (sandsim.limits, planners.ot.ot_memory_bytes, sandsim.sim.scene)."""
+simulator's finest map (sandsim.experiment.limits, planners.ot.ot_memory_bytes, sandsim.world.sim.scene)."""
 
 import os
 import subprocess
@@ -11,8 +11,8 @@ from hydra import compose, initialize_config_dir
 
 from planners.heightmap import Grid
 from planners.ot import DENSE_BYTES_PER_PAIR, STENCIL_BYTES_PER_ARC, ot_memory_bytes
-from sandsim.episode import ConfigError, build
-from sandsim.limits import MEMORY_ENV, available_memory_bytes
+from sandsim.experiment.episode import ConfigError, build
+from sandsim.experiment.limits import MEMORY_ENV, available_memory_bytes
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -109,9 +109,9 @@ def test_unused_run_dir_removed_only_when_it_holds_hydras_files(tmp_path):
 
 
 def test_sim_finest_resolution():
-    from sandsim.sim.camera import DepthCamera
-    from sandsim.sim.materials import load_material
-    from sandsim.sim.scene import check_resolution, min_resolution_m
+    from sandsim.world.sim.camera import DepthCamera
+    from sandsim.world.sim.materials import load_material
+    from sandsim.world.sim.scene import check_resolution, min_resolution_m
 
     sand = load_material("sand")
     one_m = Grid.for_workspace((1.0, 1.0), 0.02)

@@ -230,8 +230,8 @@ def test_set_task_reaches_lookaheads_ours_and_its_carry_through_is_ourss():
 
 
 def test_the_config_builds_lookahead_on_planner_ours_and_refuses_the_flat_keys_naming_the_new_one():
-    from sandsim.cli_checks import compose_command_line
-    from sandsim.episode import build, check_config
+    from sandsim.experiment.cli_checks import compose_command_line
+    from sandsim.experiment.episode import build, check_config
 
     cfg, msg = compose_command_line(["+task=gather", "planner=lookahead", "backend=push_model",
                                      "planner.ours.n_samples=7"])
@@ -247,7 +247,7 @@ def test_the_config_builds_lookahead_on_planner_ours_and_refuses_the_flat_keys_n
         assert f"it is planner.ours.{key} (write planner.ours.{key}=...)" in msg and "\n" not in msg
     cfg, msg = compose_command_line(["+task=gather", "planner=lookahead", "planner@planner.ours=ours_paper"])
     assert msg is None and cfg.planner.ours.name == "ours_paper" and cfg.planner.ours.ot_mode == "full"
-    from sandsim.episode import ConfigError
+    from sandsim.experiment.episode import ConfigError
 
     for override, needle in (("planner.ours.n_samples=2.5", "planner.ours.n_samples=2.5 must be an integer"),
                              ("planner.ours.n_samples=0", "planner.ours.n_samples must be at least 1"),
@@ -261,7 +261,7 @@ def test_the_config_builds_lookahead_on_planner_ours_and_refuses_the_flat_keys_n
 def test_the_episode_shows_every_executed_sweep_to_the_planner(tmp_path):
     from hydra import compose, initialize_config_dir
 
-    from sandsim.episode import build, run_episode
+    from sandsim.experiment.episode import build, run_episode
 
     conf = str((__import__("pathlib").Path(__file__).resolve().parent.parent / "conf"))
     with initialize_config_dir(config_dir=conf, version_base="1.3"):
@@ -299,9 +299,9 @@ def test_fit_recovers_the_wall_and_spill_distance_parameters():
 
 def test_the_model_predicts_the_sweep_as_a_blade_kept_off_the_walls_executes_it():
     """With ``keep_off_m`` a sweep planned along a wall is predicted where the simulator runs it
-    (:func:`planners.heightmap.keep_blade_inside`, the same function :func:`sandsim.sim.scene.sweep_tool_path`
+    (:func:`planners.heightmap.keep_blade_inside`, the same function :func:`sandsim.world.sim.scene.sweep_tool_path`
     uses): its footprint ``keep_off_m`` inside the wall."""
-    from sandsim.sim.scene import SpatulaParams, sweep_tool_path
+    from sandsim.world.sim.scene import SpatulaParams, sweep_tool_path
 
     h = np.full(GRID.shape, 0.003)
     hm = HeightMap(h, GRID)
@@ -376,7 +376,7 @@ def test_the_wall_band_term_prices_new_material_against_the_walls_by_its_distanc
 def test_the_study_bundles_compose_the_issues_tasks_with_the_papers_budgets(bundle, task, init, sweeps):
     from hydra import compose, initialize_config_dir
 
-    from sandsim.episode import build
+    from sandsim.experiment.episode import build
 
     conf = str((__import__("pathlib").Path(__file__).resolve().parent.parent / "conf"))
     with initialize_config_dir(config_dir=conf, version_base="1.3"):

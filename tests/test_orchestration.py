@@ -16,8 +16,8 @@ from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
 
-from sandsim.episode import build
-from sandsim.orchestration import FAILED, FINISHED, SKIPPED, ResumeError, finished_summary, run_job
+from sandsim.experiment.episode import build
+from sandsim.experiment.orchestration import FAILED, FINISHED, SKIPPED, ResumeError, finished_summary, run_job
 
 ROOT = Path(__file__).resolve().parent.parent
 CONF = ROOT / "conf"
@@ -208,7 +208,7 @@ def test_run_job_skips_finished_and_refuses_other_configs(tmp_path, capsys):
     assert run_job(other, tmp_path, multirun=True)[0] == FAILED
     assert (tmp_path / "summary.json").read_bytes() == before  # never overwritten
     # ... and the refusal is on record: the multirun's tally counts the job as refused, not finished
-    from sandsim import orchestration
+    from sandsim.experiment import orchestration
     assert "sweeps: 2 vs 3" in json.loads((tmp_path / "refused.json").read_text())["error"]
     t = orchestration.tally(tmp_path.parent)
     assert tmp_path.name in t["refused"] and tmp_path.name not in t[FINISHED]
@@ -336,9 +336,9 @@ def test_a_multirun_worker_keeps_its_taichi_runtime_from_job_to_job(tmp_path):
     script = f"""
 import json, taichi as ti
 from hydra import compose, initialize_config_dir
-import sandsim.episode as episode
-from sandsim.orchestration import run_job
-from sandsim.sim import runtime
+import sandsim.experiment.episode as episode
+from sandsim.experiment.orchestration import run_job
+from sandsim.world.sim import runtime
 with initialize_config_dir(config_dir={str(ROOT / "conf")!r}, version_base="1.3"):
     cfg = compose(config_name="config", overrides=["+task=gather", "backend=sim", "sweeps=1", "volume_m3=2e-4",
                   "resume=false", "rerun.enabled=false", "progress=false"])
@@ -374,8 +374,8 @@ def _taichi_glitch():
 
 @pytest.mark.parametrize("failures, expected", [(1, "finished"), (2, "failed")])
 def test_taichi_first_launch_glitch_is_retried_once(monkeypatch, tmp_path, failures, expected):
-    import sandsim.sim.runtime  # noqa: F401  (the simulator is in use in this process)
-    from sandsim import episode, orchestration
+    import sandsim.world.sim.runtime  # noqa: F401  (the simulator is in use in this process)
+    from sandsim.experiment import episode, orchestration
 
     launch, real_run, calls = _taichi_glitch(), episode.run, []
 
@@ -403,7 +403,7 @@ def test_job_stopped_by_submitit_is_unfinished_not_failed(monkeypatch, tmp_path)
     unfinished (metrics so far, no failed.json) instead of being recorded as a failure."""
     from submitit.core.utils import UncompletedJobError
 
-    from sandsim import episode, orchestration
+    from sandsim.experiment import episode, orchestration
 
     def stopped(cfg, out):
         (Path(out) / "metrics.csv").parent.mkdir(parents=True, exist_ok=True)
@@ -448,7 +448,7 @@ def test_slurm_launcher_counts_jobs_without_a_result_and_goes_on(capsys):
 
 
 def test_tally_lists_unfinished_runs_and_sets_the_exit_status(tmp_path, capsys):
-    from sandsim.orchestration import MultirunTally
+    from sandsim.experiment.orchestration import MultirunTally
 
     (tmp_path / "0_done").mkdir()
     (tmp_path / "0_done" / "summary.json").write_text("{}")
@@ -490,7 +490,7 @@ def test_resume_accepts_shaping_runs_made_before_the_grading_only_planner_settin
     """planner.alpha_minus_grade and planner.carry_through act only while the sweeps grade: a shaping
     run stored without them is the same run (the reproduction study's archive resumes), a levelling
     run stored without them is not."""
-    from sandsim.orchestration import comparable_config, config_differences
+    from sandsim.experiment.orchestration import comparable_config, config_differences
 
     def stored_and_current(overrides):
         current = OmegaConf.to_container(_compose([*overrides, "planner=ours", *BASE]), resolve=True)
@@ -514,7 +514,7 @@ def test_a_lookahead_run_stored_before_planner_ours_is_the_same_run():
     rule (issue 25's planner.ours.along_walls_m, filled in as 0): they are the same runs as those
     with it off, not as today's default."""
     from planners.lookahead import FLAT_OURS_KEYS
-    from sandsim.orchestration import comparable_config, config_differences
+    from sandsim.experiment.orchestration import comparable_config, config_differences
 
     def stored_and_current(overrides, solver="auto", rule="planner.ours.along_walls_m=0"):
         current = OmegaConf.to_container(_compose([*overrides, "planner=lookahead", *BASE, rule]), resolve=True)
@@ -543,7 +543,7 @@ def test_a_lookahead_run_stored_before_planner_ours_is_the_same_run():
 def test_solver_auto_compares_as_the_solver_it_resolves_to_on_the_grid():
     """The shipped planner.solver=auto is POT up to 50 x 50 cells: a run stored with solver=pot there
     (the reproduction study's) is the same run; on a larger grid auto is the stencil, a different run."""
-    from sandsim.orchestration import comparable_config, config_differences
+    from sandsim.experiment.orchestration import comparable_config, config_differences
 
     def stored_and_current(overrides):
         current = OmegaConf.to_container(_compose([*overrides, "planner=ours", *BASE]), resolve=True)
@@ -556,3 +556,12 @@ def test_solver_auto_compares_as_the_solver_it_resolves_to_on_the_grid():
     assert config_differences(*stored_and_current(["+task=gather", "workspace.size_m=[1,1]"])) == []  # 50 x 50
     assert config_differences(*stored_and_current(["+task=gather", "workspace.size_m=[2,2]"])) == [
         "planner.solver: 'pot' vs 'stencil'"]
+
+
+def test_a_run_stored_before_the_backends_moved_is_the_same_run():
+    from sandsim.experiment.config_compare import comparable_config
+    new = {"backend": {"_target_": "sandsim.world.backends.sim.SimWorld", "arch": "cpu"}, "seed": 0}
+    old = {"backend": {"_target_": "sandsim.backends.sim.SimWorld", "arch": "cpu"}, "seed": 0}
+    assert comparable_config(old) == comparable_config(new)
+    old["backend"]["_target_"] = "sandsim.backends.push_model.PushModelWorld"
+    assert comparable_config(old) != comparable_config(new)

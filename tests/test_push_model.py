@@ -91,7 +91,7 @@ def test_zero_length_and_empty_sweeps_change_nothing(grid, rng):
 
 
 def test_push_model_world_applies_the_same_model(grid, rng):
-    from sandsim.backends.push_model import PushModelWorld
+    from sandsim.world.backends.push_model import PushModelWorld
 
     world = PushModelWorld(grid, 1e-3)
     h = HeightMap(rng.random(grid.shape) * 0.01, grid)

@@ -10,9 +10,9 @@ import rerun as rr
 from hydra import compose, initialize_config_dir
 from omegaconf import open_dict
 
-from sandsim.backends.push_model import PushModelWorld
-from sandsim.episode import run
-from sandsim.rerun_log import RerunLogger
+from sandsim.world.backends.push_model import PushModelWorld
+from sandsim.experiment.episode import run
+from sandsim.experiment.rerun_log import RerunLogger
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -22,7 +22,7 @@ def _cfg(*overrides, rrd=None, **opts):
         cfg = compose(config_name="config", overrides=["backend=push_model", "progress=false", *overrides])
     if rrd is not None:
         with open_dict(cfg):
-            cfg.callbacks["rerun"] = {"_target_": "sandsim.rerun_log.RerunLogger", "path": str(rrd), **opts}
+            cfg.callbacks["rerun"] = {"_target_": "sandsim.experiment.rerun_log.RerunLogger", "path": str(rrd), **opts}
     return cfg
 
 
@@ -92,10 +92,10 @@ def test_each_map_s_metrics_are_computed_once_with_the_recording_on(tmp_path, mo
     import json
 
     import planners.metrics
-    import sandsim.episode
+    import sandsim.experiment.episode
 
     solves = []
-    for module in (planners.metrics, sandsim.episode):
+    for module in (planners.metrics, sandsim.experiment.episode):
         real = module.emd_mm
         monkeypatch.setattr(module, "emd_mm", lambda *a, _real=real, **k: solves.append(1) or _real(*a, **k))
     sweeps = 3

@@ -1,5 +1,5 @@
 """The simulator's building blocks: materials, configuration checks, spawning, free fall, the
-spatula path, the depth camera through sandsim.sensing, blow-ups, and backend=sim end to end."""
+spatula path, the depth camera through tabletop.sensing, blow-ups, and backend=sim end to end."""
 
 import math
 import subprocess
@@ -12,8 +12,8 @@ from hydra import compose, initialize_config_dir
 from scipy.spatial import cKDTree
 
 from planners.heightmap import Grid, Sweep
-from sandsim.episode import ConfigError, build, run
-from sandsim.inits import InitialDistribution
+from sandsim.experiment.episode import ConfigError, build, run
+from sandsim.tasks.inits import InitialDistribution
 from sandsim.world import WorldError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,7 +30,7 @@ def _cfg(*overrides):
 
 @pytest.mark.parametrize("name", ["sand", "gravel", "grit", "wood_chips"])
 def test_material_files_document_themselves(name):
-    from sandsim.sim import load_material
+    from sandsim.world.sim import load_material
 
     m = load_material(name)
     assert m.name == name
@@ -43,7 +43,7 @@ def test_material_files_document_themselves(name):
 
 
 def test_sand_is_the_default_material_and_dry_sand_range():
-    from sandsim.sim import load_material
+    from sandsim.world.sim import load_material
 
     cfg = _cfg("+task=gather")
     assert cfg.material.name == "sand"
@@ -51,7 +51,7 @@ def test_sand_is_the_default_material_and_dry_sand_range():
 
 
 def test_unknown_material_rejected_with_options():
-    from sandsim.sim import load_material
+    from sandsim.world.sim import load_material
 
     with pytest.raises(ValueError, match="valid: .*gravel.*sand"):
         load_material("quicksand")
@@ -86,8 +86,8 @@ def test_bad_arch_rejected():
 
 
 def test_taichi_not_initialised_at_import():
-    code = ("import sandsim.sim, sandsim.backends.sim, sandsim.sim.kernels, sandsim.sim.scene; "
-            "from sandsim.sim.runtime import current_arch; import taichi as ti; "
+    code = ("import sandsim.world.sim, sandsim.world.backends.sim, sandsim.world.sim.kernels, sandsim.world.sim.scene; "
+            "from sandsim.world.sim.runtime import current_arch; import taichi as ti; "
             "assert current_arch() is None and not ti.lang.impl.get_runtime().prog, 'initialised'")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -98,7 +98,7 @@ def test_taichi_not_initialised_at_import():
 
 @pytest.mark.parametrize("name", ["blob1", "blob4", "uniform", "gaussian"])
 def test_spawn_without_overlap_and_count(name):
-    from sandsim.sim.spawn import spawn_from_profile
+    from sandsim.world.sim.spawn import spawn_from_profile
 
     init = InitialDistribution(name, seed=2)
     pos = spawn_from_profile(init, 5000, 0.0025, (0, 0.5, 0, 0.5), np.random.default_rng(0))
@@ -117,7 +117,7 @@ def test_free_fall_follows_gravity():
 
 
 def test_blow_up_raises_world_error(grid):
-    from sandsim.backends.sim import SimWorld
+    from sandsim.world.backends.sim import SimWorld
 
     world = SimWorld(grid, 2e-5)
     world.reset(InitialDistribution("blob1", seed=0))
@@ -136,7 +136,7 @@ def test_blow_up_raises_world_error(grid):
 @pytest.fixture(scope="module")
 def small_pile():
     """A settled 0.2-litre pile in the middle of the workspace (shared by the tests below)."""
-    from sandsim.sim import Scene
+    from sandsim.world.sim import Scene
 
     scene = Scene("sand")
     scene.spawn(InitialDistribution("blob1", seed=1, pile_radius_m=0.06, jitter_m=0.0), 2e-4,
@@ -145,7 +145,7 @@ def small_pile():
 
 
 def test_sweep_path_lowers_moves_lifts():
-    from sandsim.sim.scene import SpatulaParams, sweep_tool_path
+    from sandsim.world.sim.scene import SpatulaParams, sweep_tool_path
 
     sp = SpatulaParams(speed_mps=0.2, vertical_speed_mps=0.5, clearance_m=0.001, lift_height_m=0.01)
     t, pos, yaw = sweep_tool_path(Sweep(np.array([0.1, 0.2]), np.array([0.3, 0.2])), sp, top_z_m=0.04)
@@ -156,7 +156,7 @@ def test_sweep_path_lowers_moves_lifts():
 
 
 def test_sweep_path_keeps_the_whole_blade_inside_the_walls():
-    from sandsim.sim.scene import SpatulaParams, sweep_tool_path
+    from sandsim.world.sim.scene import SpatulaParams, sweep_tool_path
 
     sp = SpatulaParams(thickness_m=0.005)
     walls = (0.0, 0.5, 0.0, 0.5)
@@ -218,15 +218,15 @@ def test_default_backend_is_sim():
     cfg = _cfg("+task=gather")
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         plain = compose(config_name="config", overrides=["+task=gather"])
-    assert plain.backend._target_ == cfg.backend._target_ == "sandsim.backends.sim.SimWorld"
+    assert plain.backend._target_ == cfg.backend._target_ == "sandsim.world.backends.sim.SimWorld"
 
 
 _THREADS_SCRIPT = """
 import hashlib, numpy as np
 from planners.heightmap import Sweep
-from sandsim.inits import InitialDistribution
-from sandsim.sim import Scene
-from sandsim.sim.solver import GranularSolver
+from sandsim.tasks.inits import InitialDistribution
+from sandsim.world.sim import Scene
+from sandsim.world.sim.solver import GranularSolver
 import os
 GranularSolver.PARALLEL_MIN_ACTIVE = 0  # on several threads the passes run as parallel loops
 GranularSolver.GPU_LOOPS_ON_CPU = int(os.environ.get("GPU_LOOPS", "0"))  # the GPU's sort and loops
@@ -262,9 +262,9 @@ def test_neighbour_lists_match_brute_force(box, gpu_loops):
     (brute force with a k-d tree), nearest first; also when the occupied box would need more
     than ``MAX_GRID_CELLS`` cells of the list radius; with the serial sort of the CPU and with
     the parallel sort of the GPU path (run here on the CPU)."""
-    from sandsim.sim import ensure_taichi
-    from sandsim.sim.materials import load_material
-    from sandsim.sim.solver import GranularSolver
+    from sandsim.world.sim import ensure_taichi
+    from sandsim.world.sim.materials import load_material
+    from sandsim.world.sim.solver import GranularSolver
 
     ensure_taichi("cpu")
     mat = load_material("sand")
@@ -295,9 +295,9 @@ def test_gpu_sort_matches_the_serial_sort():
     """The GPU path's cell sort (atomic slots, then each cell sorted by particle index) and its
     active-list compaction (a prefix sum of the awake flags) give exactly the serial sort's order,
     active list and neighbour lists, also when the slots are claimed against the index order."""
-    from sandsim.sim import ensure_taichi
-    from sandsim.sim.materials import load_material
-    from sandsim.sim.solver import GranularSolver
+    from sandsim.world.sim import ensure_taichi
+    from sandsim.world.sim.materials import load_material
+    from sandsim.world.sim.solver import GranularSolver
 
     ensure_taichi("cpu")
     mat = load_material("sand")
@@ -324,9 +324,9 @@ def test_overlap_passes_visit_only_what_can_move():
     """The second and later overlap-bound passes visit only the grains next to one that the pass
     before moved; the result must be bit-identical to visiting every awake grain in every pass
     (a squeezed, overlapping packing, so the passes have plenty to do)."""
-    from sandsim.sim import ensure_taichi
-    from sandsim.sim.materials import load_material
-    from sandsim.sim.solver import GranularSolver
+    from sandsim.world.sim import ensure_taichi
+    from sandsim.world.sim.materials import load_material
+    from sandsim.world.sim.solver import GranularSolver
 
     ensure_taichi("cpu")
     mat = load_material("sand")
@@ -349,10 +349,10 @@ def test_overlap_passes_visit_only_what_can_move():
 def test_woken_grain_falls_like_a_fresh_one():
     """The next substep's prediction is made at the end of a substep; waking grains from outside
     (``wake_all``) must redo it, so a grain woken in mid-air falls exactly like a fresh one."""
-    from sandsim.sim import ensure_taichi
-    from sandsim.sim import kernels as K
-    from sandsim.sim.materials import load_material
-    from sandsim.sim.solver import GranularSolver
+    from sandsim.world.sim import ensure_taichi
+    from sandsim.world.sim import kernels as K
+    from sandsim.world.sim.materials import load_material
+    from sandsim.world.sim.solver import GranularSolver
 
     ensure_taichi("cpu")
     solver = GranularSolver(load_material("sand")).build(1)
@@ -379,7 +379,7 @@ def test_positions_keep_the_spawn_order_across_rebuilds():
     readers still return row ``i`` for the ``i``-th particle placed. Over one substep a grain moves
     less than a radius (the time-step check) while any other grain is at least ~d away, so a row
     within a radius of where it was is the same particle."""
-    from sandsim.sim import Scene
+    from sandsim.world.sim import Scene
 
     scene = Scene("sand")
     rng = np.random.default_rng(11)

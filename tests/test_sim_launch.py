@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from planners.heightmap import Grid, Sweep
-from sandsim.inits import InitialDistribution
-from sandsim.sim import Scene
-from sandsim.sim.solver import GranularSolver
+from sandsim.tasks.inits import InitialDistribution
+from sandsim.world.sim import Scene
+from sandsim.world.sim.solver import GranularSolver
 
 SWEEPS = [Sweep(np.array([0.17, 0.25]), np.array([0.34, 0.27])),
           Sweep(np.array([0.33, 0.20]), np.array([0.20, 0.31]))]
@@ -83,7 +83,7 @@ def test_a_restored_state_continues_bit_for_bit():
 
 
 def _world(tmp_path, cache: bool, **kw):
-    from sandsim.backends.sim import SimWorld
+    from sandsim.world.backends.sim import SimWorld
 
     return SimWorld(Grid.for_workspace((0.5, 0.5), 0.02), 1.2e-4, pile_cache=cache,
                     pile_cache_dir=str(tmp_path / "piles"), initial_settle_s=0.8, **kw)
@@ -125,7 +125,7 @@ def _settled(tmp_path, init):
 
 
 def test_the_pile_cache_key_changes_with_what_the_pile_depends_on(tmp_path):
-    from sandsim.sim.pile_cache import PileCache
+    from sandsim.world.sim.pile_cache import PileCache
 
     cache = PileCache(tmp_path)
     scene = Scene("sand")
@@ -143,7 +143,7 @@ def test_the_pile_cache_key_changes_with_what_the_pile_depends_on(tmp_path):
 
 @pytest.mark.parametrize("key,value", [("pile_cache", "yes"), ("pile_cache_dir", 3)])
 def test_bad_pile_cache_settings_are_refused(tmp_path, key, value):
-    from sandsim.backends.sim import SimWorld
+    from sandsim.world.backends.sim import SimWorld
 
     with pytest.raises(ValueError, match=f"backend.{key}="):
         SimWorld(Grid.for_workspace((0.5, 0.5), 0.02), 1e-4, **{key: value})

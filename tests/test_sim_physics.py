@@ -89,7 +89,7 @@ def test_validation_scenes_use_the_architecture_taichi_runs_on(monkeypatch):
     """``python -m sandsim.validate arch=vulkan`` starts Taichi on Vulkan; every scene it builds
     must then ask for that architecture (they asked for the CPU and stopped with "Taichi already
     runs on 'vulkan'")."""
-    import sandsim.sim.runtime as runtime
+    import sandsim.world.sim.runtime as runtime
 
     monkeypatch.setattr(runtime, "current_arch", lambda: "vulkan")
     assert V._scene("sand").solver.arch == "vulkan"

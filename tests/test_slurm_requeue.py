@@ -24,8 +24,8 @@ from omegaconf import OmegaConf
 from submitit.core.utils import DelayedSubmission
 
 from hydra_plugins.sandsim_launcher.slurm_launcher import StopAtBoundary
-from sandsim import checkpoint as ckpt
-from sandsim.episode import EpisodeCallback, build, run_episode
+from sandsim.experiment import checkpoint as ckpt
+from sandsim.experiment.episode import EpisodeCallback, build, run_episode
 from tests.test_checkpoint import _cfg, _record
 from tests.test_slurm import _args, _array_jobs, _run, _sacct, _unavailable, cluster, turn  # noqa: F401 - fixtures
 

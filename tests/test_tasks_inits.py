@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from planners.heightmap import Grid, HeightMap
-from sandsim import font
-from sandsim.inits import DEFAULT_SWEEPS, INIT_NAMES, InitialDistribution
+from sandsim.tasks import font
+from sandsim.tasks.inits import DEFAULT_SWEEPS, INIT_NAMES, InitialDistribution
 from sandsim.tasks import Gather, Image, Letter, Separate
 
 VOLUME = 1e-3

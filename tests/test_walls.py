@@ -110,7 +110,7 @@ def test_ours_wall_rule_and_its_default_off():
 
 
 def test_a_stored_run_without_the_wall_settings_is_the_same_run():
-    from sandsim.config_compare import comparable_config
+    from sandsim.experiment.config_compare import comparable_config
     new = {"planner": {"_target_": "planners.OursPlanner", "name": "ours", "along_walls_m": 0.0,
                        "wall_clearance_m": 0.002},
            "backend": {"spatula": {"speed_mps": 0.25, "wall_clearance_m": None, "wall_face_clearance_m": None}}}
@@ -121,7 +121,7 @@ def test_a_stored_run_without_the_wall_settings_is_the_same_run():
 
 
 def test_the_overrides_that_re_run_a_run_stored_before_the_wall_settings():
-    from sandsim.config_compare import reproducing_overrides
+    from sandsim.experiment.config_compare import reproducing_overrides
     old = {"planner": {"_target_": "planners.OursPlanner", "name": "ours"}, "backend": {"spatula": {"speed_mps": 0.25}}}
     assert reproducing_overrides(old) == ["backend.spatula.wall_clearance_m=null",
                                           "backend.spatula.wall_face_clearance_m=null",

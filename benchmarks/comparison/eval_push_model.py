@@ -2,7 +2,7 @@
 
 Every episode is composed from ``conf/`` exactly as the CLI would compose
 ``python -m sandsim +task=<task> init=<init> planner=<planner> seed=<s> sweeps=<n> backend=push_model``
-and run with :func:`sandsim.episode.run_episode`, so the same seeds give every planner the same initial
+and run with :func:`sandsim.experiment.episode.run_episode`, so the same seeds give every planner the same initial
 map and the same target. Reported per row: the median over seeds of the final/initial EMD ratio, the
 median final EMD (mm, W1 on normalised maps, Euclidean ground cost) and the median final IoU
 (occupancy threshold ``metrics.iou_threshold_m``, 2 mm by default).
@@ -56,7 +56,7 @@ def compose(overrides: list[str]):
 
 def run_one(task: str, init: str, planner: str, seed: int, sweeps: int | None, extra: list[str]) -> dict:
     """One episode on the push-model world; returns its summary (without the config)."""
-    from sandsim.episode import build, run_episode
+    from sandsim.experiment.episode import build, run_episode
 
     overrides = [f"+task={task}", f"init={init}", f"planner={planner}", f"seed={seed}",
                  "backend=push_model", "progress=false", *extra]
@@ -141,7 +141,7 @@ def main(argv=None) -> int:
                 print(row(res, f"ours alpha_minus={am:g}"), flush=True)
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
     if args.json:
-        from sandsim.io import atomic_write_json
+        from tabletop.io import atomic_write_json
 
         atomic_write_json(Path(args.json), {"machine": machine(), "seeds": args.seeds, "results": results})
     return 0

@@ -2,7 +2,7 @@
 
     python benchmarks/headroom/trace.py OUT.jsonl -- <episode overrides, as for python -m sandsim>
 
-Runs the episode the overrides describe (through :func:`sandsim.episode.build`, so exactly the episode
+Runs the episode the overrides describe (through :func:`sandsim.experiment.episode.build`, so exactly the episode
 ``python -m sandsim`` runs) with a callback that writes, per sweep, one JSON line: the sweep (start,
 end, as planned), the EMD, and the share of the material in the outer cell ring and in cells under
 1 mm before and after it (:mod:`benchmarks.headroom.measure`'s definitions). The run folder goes to a
@@ -24,7 +24,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from benchmarks.headroom.measure import STRAY_M, ring_mask  # noqa: E402
-from sandsim.episode import EpisodeCallback  # noqa: E402
+from sandsim.experiment.episode import EpisodeCallback  # noqa: E402
 
 
 def shares(h: np.ndarray) -> tuple[float, float]:
@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     overrides = argv[k + 1:]
     from hydra import compose, initialize_config_dir
 
-    from sandsim.episode import build, run_episode
+    from sandsim.experiment.episode import build, run_episode
     with initialize_config_dir(str(ROOT / "conf"), version_base=None):
         cfg = compose("config", overrides=overrides)
     ep = build(cfg)

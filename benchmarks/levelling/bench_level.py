@@ -55,7 +55,7 @@ def level_overrides(init: str, planner: str, seed: int, volume_m3: float, sweeps
 
 
 def run_one(init: str, planner: str, seed: int, volume_m3: float, sweeps: int | None, extra: list[str]) -> dict:
-    from sandsim.episode import build, run_episode
+    from sandsim.experiment.episode import build, run_episode
 
     episode = build(compose(level_overrides(init, planner, seed, volume_m3, sweeps, extra)))
     with tempfile.TemporaryDirectory(prefix="sandsim_level_") as out:
@@ -71,7 +71,7 @@ def run_slumping(init: str, planner: str, seed: int, volume_m3: float, sweeps: i
 
     from planners import HeightMap, PlannerError, emd_mm, grade_errors, push
     from planners.sweep_model import relax
-    from sandsim.episode import build, episode_rngs
+    from sandsim.experiment.episode import build, episode_rngs
 
     ep = build(compose(level_overrides(init, planner, seed, volume_m3, sweeps, extra)))
     rng_target, rng_plan = episode_rngs(seed)

@@ -8,7 +8,7 @@ planner=lookahead backend=sim material=<m>`` would. Before the sweeps numbered `
 takes ``--n`` of that step's candidates (OURS's proxy-best, LOOKAHEAD's lowest predicted value, the
 one it chose, and others spread evenly over the predicted order) and executes each of them in the
 simulator from the same particle state (positions and velocities saved and restored;
-:meth:`sandsim.sim.scene.Scene.place_particles`), measuring the true EMD to the target after each,
+:meth:`sandsim.world.sim.scene.Scene.place_particles`), measuring the true EMD to the target after each,
 ``W1(h~_after, h~_T)`` (mm). Then it restores the state and the episode goes on with the planner's
 choice. (A restored state has every particle awake, so the episode is not bit-identical to one run
 without stops.)
@@ -48,7 +48,7 @@ def _pick(value: np.ndarray, chosen: int, n: int) -> list[int]:
 
 def run(task: str, seed: int, at: set[int], n: int, material: str) -> list[dict]:
     from sandsim.envs import compose_config
-    from sandsim.episode import build, run_episode
+    from sandsim.experiment.episode import build, run_episode
 
     ep = build(compose_config([f"+la_task={task}", f"seed={seed}", "planner=lookahead", "backend=sim",
                                f"material={material}", "progress=false", "rerun.enabled=false"]))

@@ -57,7 +57,7 @@ class _Recorder:
 def record(material: str, task: str, init: str, seed: int, sweeps: int, backend: str, volume: float | None):
     from hydra import compose, initialize_config_dir
 
-    from sandsim.episode import build, run_episode
+    from sandsim.experiment.episode import build, run_episode
 
     overrides = [f"+task={task}", f"init={init}", "planner=ours", f"material={material}", f"seed={seed}",
                  f"sweeps={sweeps}", f"backend={backend}", "progress=false"]

@@ -38,7 +38,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from sandsim.io import atomic_write_bytes, atomic_write_text  # noqa: E402
+from tabletop.io import atomic_write_bytes, atomic_write_text  # noqa: E402
 from sandsim.report import collect_runs, figure_png, read_curves, runs_csv  # noqa: E402
 
 PRESETS = ("la_sand", "la_letters", "la_materials")

@@ -64,7 +64,7 @@ def pick(value: np.ndarray, proxy_order: np.ndarray, chosen: int, k: int) -> lis
 def run(task: str, seed: int, k: int, value_kind: str, material: str, out_dir: Path,
         overrides: tuple[str, ...] = (), rollout: int = 0) -> dict:
     from sandsim.envs import compose_config
-    from sandsim.episode import build, run_episode
+    from sandsim.experiment.episode import build, run_episode
 
     cfg = compose_config([f"+la_task={task}", f"seed={seed}", "planner=lookahead", "backend=sim",
                           f"material={material}", "progress=false", "rerun.enabled=false", *overrides])

@@ -28,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from sandsim.io import atomic_write_text  # noqa: E402
+from tabletop.io import atomic_write_text  # noqa: E402
 
 
 def pick_rows(rows: list[dict], per_group: int, seed: int) -> list[dict]:

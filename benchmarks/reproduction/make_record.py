@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.reproduction.diagnose import diagnose_folder  # noqa: E402
-from sandsim.io import atomic_write_text  # noqa: E402
+from tabletop.io import atomic_write_text  # noqa: E402
 from sandsim.report import (INIT_LABELS, PAPER_RATIOS, PLANNER_LABELS, ReportError, paper_markdown,  # noqa: E402
                             ratio_of_medians, table_markdown, table_of, write_report)
 

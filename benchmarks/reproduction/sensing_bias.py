@@ -3,7 +3,7 @@
     python benchmarks/reproduction/sensing_bias.py STUDY [--rerun RERUN] [--planner ours[,max_ot,...]]
                                                    [--md OUT.md] [--csv OUT.csv]
 
-Until 86e1169 the fusion (:class:`sandsim.sensing.HeightMapFuser`) clipped every depth point at the
+Until 86e1169 the fusion (:class:`tabletop.sensing.HeightMapFuser`) clipped every depth point at the
 table before it averaged a cell's points. On a cell the material has left, the camera's Gaussian depth
 noise ``e ~ N(0, sigma^2)`` then read ``E[max(e, 0)] = sigma / sqrt(2 pi)`` of material (0.2 mm for the
 simulator camera's ``sigma = 0.5 mm``): phantom material spread over the whole swept table, which no
@@ -41,7 +41,7 @@ sys.path.insert(0, str(ROOT))
 
 from planners.heightmap import Grid, HeightMap  # noqa: E402
 from planners.metrics import emd_mm  # noqa: E402
-from sandsim.io import atomic_write_text  # noqa: E402
+from tabletop.io import atomic_write_text  # noqa: E402
 from sandsim.report import PAPER_COLUMN, PAPER_RATIOS, ReportError, collect_runs  # noqa: E402
 
 PRESETS = ("table1", "table2", "letters", "materials")

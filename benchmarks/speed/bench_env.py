@@ -139,9 +139,9 @@ def push_model(steps: int) -> None:
 
 def breakdown(env, steps: int) -> None:
     """Where one push-model environment's time goes: the building blocks it calls, timed in place."""
-    import sandsim.backends.push_model as push_world
+    import sandsim.world.backends.push_model as push_world
 
-    parts = {"measure": "EMD + IoU (sandsim.episode.measure; also each reset's initial EMD)",
+    parts = {"measure": "EMD + IoU (sandsim.experiment.episode.measure; also each reset's initial EMD)",
              "push": "push model (planners.push)", "build": "reset: build(cfg)",
              "start_episode": "reset: start_episode (lay out the init, draw the target)"}
     spent = dict.fromkeys(parts, 0.0)
@@ -252,7 +252,7 @@ def replay(seeds: int) -> None:
     float64 actions (the sweep through the action's round trip), and without ``env`` (float32 maps)."""
     from planners.base import PlannerError
     from sandsim.envs import compose_config
-    from sandsim.episode import EpisodeCallback, build, run_episode
+    from sandsim.experiment.episode import EpisodeCallback, build, run_episode
 
     class Recorder(EpisodeCallback):
         def __init__(self):

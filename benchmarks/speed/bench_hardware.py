@@ -20,7 +20,7 @@ import numpy as np
 
 from hardware.errors import PlanningError
 from planners.heightmap import Grid, Sweep
-from sandsim.backends.hardware import HardwareWorld
+from sandsim.world.backends.hardware import HardwareWorld
 
 
 def main() -> None:
@@ -62,7 +62,7 @@ def parity(volume_m3: float, sweeps: int) -> None:
 
     from hydra import compose, initialize_config_dir
 
-    from sandsim.episode import run
+    from sandsim.experiment.episode import run
 
     conf = str(Path(__file__).resolve().parents[2] / "conf")
     for backend in ("sim", "sim_franka"):

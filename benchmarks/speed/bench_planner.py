@@ -54,7 +54,7 @@ from planners.ot import _cost_matrix  # noqa: E402
 
 def maps(n_cells: int, seed: int = 0):
     """The two benchmark pairs on an ``n_cells x n_cells`` grid over the 0.5 m workspace."""
-    from sandsim.inits import InitialDistribution
+    from sandsim.tasks.inits import InitialDistribution
     from sandsim.tasks import Gather, Letter
 
     grid = Grid.for_workspace((0.5, 0.5), 0.5 / n_cells)
@@ -134,7 +134,7 @@ SHIPPED_OURS = dict(delta_min_m=0.03, ot_mode="excess", back_offsets_m=(0.0, 0.0
 def solver_maps(n_cells: int, seed: int = 0):
     """The issue-13 pairs on an ``n_cells x n_cells`` grid over the 0.5 m workspace: random maps with
     30 % empty cells, and blob1 against a level target holding the same volume."""
-    from sandsim.inits import InitialDistribution
+    from sandsim.tasks.inits import InitialDistribution
 
     out = {"random, 30% empty": maps_random(n_cells, seed)}
     grid = Grid.for_workspace((0.5, 0.5), 0.5 / n_cells)

@@ -38,9 +38,9 @@ sys.path.insert(0, str(ROOT))
 
 
 def settled_scene(n_particles: int, seed: int = 0):
-    from sandsim.inits import InitialDistribution
-    from sandsim.sim import Scene
-    from sandsim.sim.runtime import current_arch
+    from sandsim.tasks.inits import InitialDistribution
+    from sandsim.world.sim import Scene
+    from sandsim.world.sim.runtime import current_arch
 
     scene = Scene("sand", arch=current_arch() or "cpu")
     volume = n_particles * scene.material.particle_volume_m3 / scene.material.packing_fraction
@@ -84,7 +84,7 @@ def stage_breakdown(scene, steps: int = 100) -> dict:
     """Milliseconds per substep of each stage (synchronised around each launch)."""
     import taichi as ti
 
-    from sandsim.sim import kernels as K
+    from sandsim.world.sim import kernels as K
 
     s = scene.solver
     pr = s.params
@@ -164,7 +164,7 @@ def floor_ms(scene, reps: int = 60) -> dict:
 
     import taichi as ti
 
-    from sandsim.sim import kernels as K
+    from sandsim.world.sim import kernels as K
 
     s = scene.solver
     s.rebuild(everyone=True)
@@ -255,7 +255,7 @@ def main() -> None:
     ap.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan"],
                     help="Taichi architecture (the serial-loop row is CPU only)")
     args = ap.parse_args()
-    from sandsim.sim import ensure_taichi
+    from sandsim.world.sim import ensure_taichi
 
     arch = ensure_taichi(args.arch, kernel_profiler=args.profile)
     load0 = os.getloadavg()
@@ -277,7 +277,7 @@ def main() -> None:
     scene = settled_scene(args.particles)
     asleep = timed_run(scene, args.seconds, sleeping=True)
     p = scene.params
-    from sandsim.sim.runtime import cpu_threads
+    from sandsim.world.sim.runtime import cpu_threads
 
     threads = cpu_threads()
     lines = [

@@ -1,5 +1,5 @@
 /* The floor of the solver's contact iteration on this machine: the bare particle-particle
- * contact pass of sandsim.sim.kernels._solve_contacts (no shapes, no tool), on the neighbour
+ * contact pass of sandsim.world.sim.kernels._solve_contacts (no shapes, no tool), on the neighbour
  * lists of a real pile, in plain C. Built and run by `benchmarks/speed/bench_sim.py --floor`:
  *
  *     cc -O3 -march=native -fopenmp floor_pass.c -o floor_pass -lm

@@ -2,7 +2,7 @@
 #   python -m sandsim +task=letter backend=hardware                      # fake robot + fake camera
 #   python -m sandsim +task=letter backend=hardware backend.dry_run=true backend.robot=none
 #   python -m sandsim +task=letter backend=hardware backend.robot=franky backend.hostname=172.16.0.2 backend.sensor=realsense
-_target_: sandsim.backends.hardware.HardwareWorld
+_target_: sandsim.world.backends.hardware.HardwareWorld
 _convert_: all
 robot: fake            # fake | franky | panda_py | none (none only with dry_run)
 robot_model: fr3       # conf/robot_model/<name>.yaml: fer (Panda) | fr3

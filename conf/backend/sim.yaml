@@ -1,12 +1,12 @@
-# The Taichi PBD granular simulator (sandsim.sim): particles of ${material.name}, a kinematic spatula,
+# The Taichi PBD granular simulator (sandsim.world.sim): particles of ${material.name}, a kinematic spatula,
 # a virtual depth camera fused into the 2 cm height map. See the README's simulator section.
-_target_: sandsim.backends.sim.SimWorld
+_target_: sandsim.world.backends.sim.SimWorld
 material: ${material}          # conf/material/<name>.yaml, chosen with material=<name>
 arch: cpu                      # Taichi architecture: cpu | cuda | vulkan | auto
 walls: true                    # workspace walls keep material on the table (lost_volume_m3 stays 0)
 z_max_m: 0.6                   # domain height; a particle above it (or NaN) stops the run (blow-up)
 initial_settle_s: 4.0          # at most this long to let the spawned distribution settle, s
-pile_cache: true               # reuse a settled initial pile (bit-identical; sandsim.sim.pile_cache)
+pile_cache: true               # reuse a settled initial pile (bit-identical; sandsim.world.sim.pile_cache)
 pile_cache_dir: null           # its folder (null: $SANDSIM_CACHE_DIR/piles or ~/.cache/sandsim/piles)
 solver:
   substep_hz: 480              # substeps per second (dt = 2.08 ms)

@@ -6,8 +6,8 @@ limit (SLURM checks every 30 s, so it comes up to 30 s early or late; at the fir
 start when the limit is shorter than ``signal_delay_s`` + 30 s, which kills a job still starting
 Python) and, where the cluster is set up so, when it is preempted. In the job the signal
 does not stop anything at once: the episode goes on to the end of the sweep in flight, writes that
-sweep's checkpoint (:mod:`sandsim.checkpoint`, atomically), and stops there (a
-:func:`sandsim.checkpoint.on_saved` hook raises :class:`Requeue`, a ``BaseException`` that unwinds
+sweep's checkpoint (:mod:`sandsim.experiment.checkpoint`, atomically), and stops there (a
+:func:`sandsim.experiment.checkpoint.on_saved` hook raises :class:`Requeue`, a ``BaseException`` that unwinds
 the episode with its files and world closed and no summary). Then, as submitit's own
 ``SignalHandler.checkpoint_and_try_requeue`` does, the job's submission is written again (the
 launcher's ``checkpoint()``: the same Hydra job with the same overrides, so the same run folder) with
@@ -31,7 +31,7 @@ multirun waits for the last attempt's result: a requeued job is PENDING, not don
 for a job SLURM ended without a result (cancelled with ``scancel``, killed at its time limit, a node
 failure): the whole multirun then ends in a traceback and the other jobs' outcome is never counted.
 Here each such job is reported in one line, the multirun goes on, and
-:class:`sandsim.orchestration.MultirunTally` counts its run folder as *unfinished* (the metrics so
+:class:`sandsim.experiment.orchestration.MultirunTally` counts its run folder as *unfinished* (the metrics so
 far and its checkpoint are in it); the same command with the same ``hydra.sweep.dir`` re-runs exactly
 the unfinished and failed jobs, the unfinished ones from their checkpoints.
 
@@ -64,7 +64,7 @@ log = logging.getLogger(__name__)
 
 class Requeue(BaseException):
     """Raised at the first sweep boundary after SLURM's warning signal (see the module docstring). A
-    ``BaseException``: the episode and :func:`sandsim.orchestration.run_job` catch ``Exception`` only,
+    ``BaseException``: the episode and :func:`sandsim.experiment.orchestration.run_job` catch ``Exception`` only,
     so it reaches :meth:`StopAtBoundary.armed` with nothing recorded as failed."""
 
 
@@ -125,7 +125,7 @@ class StopAtBoundary:
         self.watchdog.start()
 
     def at_boundary(self, out_dir: Path, step: int) -> None:
-        """A :func:`sandsim.checkpoint.on_saved` hook: stop the episode here once signalled."""
+        """A :func:`sandsim.experiment.checkpoint.on_saved` hook: stop the episode here once signalled."""
         if self.state == "stopping":
             _say(f"stopped after sweep {step}, its checkpoint in {out_dir}")
             raise Requeue
@@ -186,7 +186,7 @@ class StopAtBoundary:
         the multirun waits for the requeued job). Afterwards ``sig`` is ignored (``SIG_IGN``): a late
         signal must neither requeue a finished job nor kill it while it writes its result or exits
         (Python resets a handler of its own to the default, which terminates, as it shuts down)."""
-        from sandsim import checkpoint as ckpt
+        from sandsim.experiment import checkpoint as ckpt
 
         signal.signal(sig, self.on_signal)
         remove_hook = ckpt.on_saved(self.at_boundary)

@@ -12,7 +12,7 @@ import os
 
 __all__ = ["ARCHS", "ensure_taichi", "current_arch", "cpu_threads", "reset_taichi", "allow_restart"]
 
-log = logging.getLogger("sandsim.sim")
+log = logging.getLogger("sandsim.world.sim")
 
 #: The architectures a config may name.
 ARCHS = ("cpu", "cuda", "vulkan", "auto")

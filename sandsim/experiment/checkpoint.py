@@ -1,6 +1,6 @@
 """Sweep-level checkpoints: an interrupted episode continues from its last completed sweep.
 
-After every sweep :func:`sandsim.episode.run_episode` writes ``checkpoint.pkl`` into the run folder
+After every sweep :func:`sandsim.experiment.episode.run_episode` writes ``checkpoint.pkl`` into the run folder
 (atomically: a temporary file, fsync, rename; a reader sees the previous checkpoint or the new one,
 never a part). It holds everything the rest of the episode reads:
 
@@ -12,7 +12,7 @@ never a part). It holds everything the rest of the episode reads:
   observed sweeps and fitted model) and the planner's random generator;
 * the episode so far: the initial, target and current height maps, the initial metrics, the lost
   volume, and how many rows ``metrics.csv`` and ``steps.jsonl`` hold at that sweep;
-* a fingerprint of the configuration (:func:`sandsim.config_compare.comparable_config`), so a
+* a fingerprint of the configuration (:func:`sandsim.experiment.config_compare.comparable_config`), so a
   checkpoint is never resumed under another configuration.
 
 Running the same command into the same run folder resumes: ``metrics.csv`` and ``steps.jsonl`` are
@@ -39,7 +39,7 @@ import pickle
 from pathlib import Path
 from typing import Callable
 
-from sandsim.io import atomic_write_bytes
+from tabletop.io import atomic_write_bytes
 
 __all__ = ["FILE", "FORMAT", "CheckpointError", "fingerprint", "save", "load", "KEEP", "kill_point", "on_saved"]
 
@@ -75,7 +75,7 @@ def kill_point(phase: str, step: int) -> None:
 def fingerprint(config: dict | None, meta: dict) -> str:
     """SHA-256 of the result-deciding configuration (or of the episode's meta without one)."""
     if config is not None:
-        from sandsim.config_compare import comparable_config
+        from sandsim.experiment.config_compare import comparable_config
 
         c = comparable_config(config)
         c.pop("checkpoint", None)

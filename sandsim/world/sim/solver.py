@@ -38,9 +38,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sandsim.sim import kernels as K
-from sandsim.sim.materials import Material
-from sandsim.sim.runtime import cpu_threads, current_arch, ensure_taichi
+from sandsim.world.sim import kernels as K
+from sandsim.world.sim.materials import Material
+from sandsim.world.sim.runtime import cpu_threads, current_arch, ensure_taichi
 
 __all__ = ["SolverParams", "GranularSolver", "SimulationError"]
 
@@ -387,7 +387,7 @@ class GranularSolver:
     def rebuild(self, everyone: bool = False, resort: bool = False) -> None:
         """Sort particles by cell over the occupied box and rebuild the neighbour lists of the
         awake particles (``everyone``: of all), the active list in cell order (bottom first);
-        see :func:`sandsim.sim.kernels._rebuild`. One launch."""
+        see :func:`sandsim.world.sim.kernels._rebuild`. One launch."""
         if self.n == 0:
             return
         light, ser, par = self._loop_modes()
@@ -452,7 +452,7 @@ class GranularSolver:
     def substep(self) -> dict:
         """Advance one substep; returns ``{'max_speed_mps', 'awake'}`` of this substep.
 
-        One launch of :func:`sandsim.sim.kernels.substep` (plus a prediction after the particles
+        One launch of :func:`sandsim.world.sim.kernels.substep` (plus a prediction after the particles
         or their sleep state were changed from outside)."""
         if self.n == 0:
             self.time_s += self.params.dt_s
@@ -549,7 +549,7 @@ class GranularSolver:
                 spatula must have been placed with :meth:`set_tool` for its size).
             rest_every: with ``c > 0``, stop after every ``c``-th substep at which no grain is
                 awake or the fastest moves slower than ``rest_speed_mps`` (the rest test of
-                :meth:`sandsim.sim.Scene.settle`).
+                :meth:`sandsim.world.sim.Scene.settle`).
 
         While every loop runs serially (the CPU with one thread, or fewer awake grains than
         :attr:`PARALLEL_MIN_ACTIVE`), up to :attr:`MAX_STEPS_PER_LAUNCH` substeps are one launch of

@@ -1,7 +1,7 @@
 """Which part of a resolved config decides an episode's result, and how two configs differ.
 
-Used to recognise a finished run of the same configuration (:mod:`sandsim.orchestration`'s resume),
-a checkpoint of the same episode (:mod:`sandsim.checkpoint`), and the runs a report may put side by
+Used to recognise a finished run of the same configuration (:mod:`sandsim.experiment.orchestration`'s resume),
+a checkpoint of the same episode (:mod:`sandsim.experiment.checkpoint`), and the runs a report may put side by
 side (:mod:`sandsim.report`). Imports nothing of the episode or the orchestration. What of the
 planner's settings decides a result the planner says itself (:meth:`planners.base.Planner.resolved_config`,
 :meth:`planners.base.Planner.result_irrelevant_keys`).
@@ -15,7 +15,7 @@ import json
 from planners.base import Planner, fill_absent, key_parent
 from planners.heightmap import Grid
 
-__all__ = ["NON_RESULT_KEYS", "METRIC_ONLY_KEYS", "ADDED_SETTINGS", "comparable_config", "config_differences", "planner_class",
+__all__ = ["NON_RESULT_KEYS", "METRIC_ONLY_KEYS", "ADDED_SETTINGS", "MOVED_MODULES", "comparable_config", "config_differences", "planner_class",
            "reproducing_overrides"]
 
 #: top-level config keys that do not change an episode's result (ignored when comparing runs)
@@ -32,6 +32,27 @@ METRIC_ONLY_KEYS = (("metrics", "grade_tolerance_m"),)
 #: wall clearances of the simulator (issue 25; before it, two particle diameters everywhere)
 ADDED_SETTINGS = ((("backend", "spatula", "wall_clearance_m"), None),
                   (("backend", "spatula", "wall_face_clearance_m"), None))
+
+
+#: modules that moved after runs were stored (issue 27, sandsim/ grouped by role), old -> new prefix of
+#: a ``_target_``: a stored run whose backend is ``sandsim.backends.sim.SimWorld`` is the same run as
+#: one with ``sandsim.world.backends.sim.SimWorld``
+MOVED_MODULES = (("sandsim.backends.", "sandsim.world.backends."),)
+
+
+def _moved_targets(node) -> None:
+    """Rewrite, in place, every ``_target_`` under ``node`` that names a module of :data:`MOVED_MODULES`."""
+    if isinstance(node, dict):
+        target = node.get("_target_")
+        if isinstance(target, str):
+            for old, new in MOVED_MODULES:
+                if target.startswith(old):
+                    node["_target_"] = new + target[len(old):]
+        for v in node.values():
+            _moved_targets(v)
+    elif isinstance(node, list):
+        for v in node:
+            _moved_targets(v)
 
 
 def planner_class(node: dict) -> type[Planner]:
@@ -51,7 +72,8 @@ def comparable_config(config: dict) -> dict:
     ``solver: auto`` is the solver it resolves to, POT up to 50 x 50, so runs stored with ``solver: pot``
     there are the same runs), without the settings it says cannot change this task's result
     (:meth:`~planners.base.Planner.result_irrelevant_keys`; a task grades when ``task.blade`` is
-    ``grade``, ``+task=level``), so a run made before one of them existed is the same run."""
+    ``grade``, ``+task=level``), so a run made before one of them existed is the same run. A
+    ``_target_`` naming a module that has moved since (:data:`MOVED_MODULES`) reads as its new name."""
     c = json.loads(json.dumps(config, default=str))
     for k in NON_RESULT_KEYS:
         c.pop(k, None)
@@ -59,6 +81,7 @@ def comparable_config(config: dict) -> dict:
         if isinstance(c.get(group), dict):
             c[group].pop(key, None)
     fill_absent(c, ADDED_SETTINGS)
+    _moved_targets(c)
     planner = c.get("planner")
     if isinstance(planner, dict):
         ws = c.get("workspace") if isinstance(c.get("workspace"), dict) else {}

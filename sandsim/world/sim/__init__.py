@@ -7,8 +7,8 @@ step, read positions and height maps, execute sweeps or arbitrary spatula paths)
 :func:`load_material`, :class:`DepthCamera`.
 """
 
-from sandsim.sim.materials import Material, load_material, material_names
-from sandsim.sim.runtime import ARCHS, ensure_taichi
+from sandsim.world.sim.materials import Material, load_material, material_names
+from sandsim.world.sim.runtime import ARCHS, ensure_taichi
 
 __all__ = ["Scene", "SpatulaParams", "GranularSolver", "SolverParams", "SimulationError", "Material",
            "load_material", "material_names", "DepthCamera", "ensure_taichi", "ARCHS", "sweep_tool_path"]
@@ -16,15 +16,15 @@ __all__ = ["Scene", "SpatulaParams", "GranularSolver", "SolverParams", "Simulati
 
 def __getattr__(name):  # the Taichi-importing modules load lazily
     if name in ("Scene", "SpatulaParams", "sweep_tool_path"):
-        from sandsim.sim import scene
+        from sandsim.world.sim import scene
 
         return getattr(scene, name)
     if name in ("GranularSolver", "SolverParams", "SimulationError"):
-        from sandsim.sim import solver
+        from sandsim.world.sim import solver
 
         return getattr(solver, name)
     if name == "DepthCamera":
-        from sandsim.sim.camera import DepthCamera
+        from sandsim.world.sim.camera import DepthCamera
 
         return DepthCamera
     raise AttributeError(name)

@@ -2,7 +2,7 @@
 
 It ray-casts the particles (spheres) and the table through an ideal pinhole camera (OpenCV
 convention: z forward, x right, y down), adds optional Gaussian depth noise, and hands the image
-to the same sensing path real depth images take (:mod:`sandsim.sensing`: back-projection,
+to the same sensing path real depth images take (:mod:`tabletop.sensing`: back-projection,
 transform to the table frame, fusion into the 2 cm height map).
 """
 
@@ -11,7 +11,7 @@ transform to the table frame, fusion into the 2 cm height map).
 import numpy as np
 import taichi as ti
 
-from sandsim.sim.kernels import FA2, V3A
+from sandsim.world.sim.kernels import FA2, V3A
 
 __all__ = ["DepthCamera", "render_depth"]
 
@@ -101,7 +101,7 @@ class DepthCamera:
         return depth
 
     def points_table(self, depth_m: np.ndarray) -> np.ndarray:
-        """The depth image as a table-frame point cloud ``(N, 3)`` via :mod:`sandsim.sensing`."""
-        from sandsim.sensing import depth_to_points, transform_points
+        """The depth image as a table-frame point cloud ``(N, 3)`` via :mod:`tabletop.sensing`."""
+        from tabletop.sensing import depth_to_points, transform_points
 
         return transform_points(depth_to_points(depth_m, self.K), self.T_table_cam)

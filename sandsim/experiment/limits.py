@@ -10,8 +10,8 @@ transport problems need.
   the check is skipped.
 
 Both raise ``ValueError`` with one line naming the settings (``workspace.size_m``,
-``workspace.resolution_m``, ``planner.solver``) and what would fit; :func:`sandsim.episode.build` turns
-it into a :class:`~sandsim.episode.ConfigError`.
+``workspace.resolution_m``, ``planner.solver``) and what would fit; :func:`sandsim.experiment.episode.build` turns
+it into a :class:`~sandsim.experiment.episode.ConfigError`.
 """
 
 from __future__ import annotations

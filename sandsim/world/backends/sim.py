@@ -2,7 +2,7 @@
 
 ``reset`` spawns the initial distribution as particles (no overlaps) and lets them settle;
 ``observe`` renders the virtual depth camera and fuses its point cloud into the 2 cm height map
-through :mod:`sandsim.sensing`; ``execute`` drives the spatula along the sweep. A simulation that
+through :mod:`tabletop.sensing`; ``execute`` drives the spatula along the sweep. A simulation that
 blows up raises :class:`sandsim.world.WorldError` (the episode keeps its metrics so far).
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from planners.heightmap import Grid, HeightMap, Sweep
-from sandsim.inits import InitialDistribution
+from sandsim.tasks.inits import InitialDistribution
 from sandsim.world import World, WorldError
 
 __all__ = ["SimWorld"]
@@ -31,19 +31,19 @@ def _plain(node) -> dict:
 
 
 class SimWorld(World):
-    """Particles on a table, swept by a kinematic spatula (see :mod:`sandsim.sim`).
+    """Particles on a table, swept by a kinematic spatula (see :mod:`sandsim.world.sim`).
 
     Args:
         grid, volume_m3: as for every :class:`~sandsim.world.World`.
         material: a material name or mapping (``conf/material/<name>.yaml``).
         arch: Taichi architecture (``cpu``, ``cuda``, ``vulkan``, ``auto``).
-        solver: :class:`~sandsim.sim.solver.SolverParams` fields.
-        spatula: :class:`~sandsim.sim.scene.SpatulaParams` fields.
-        camera: :class:`~sandsim.sim.camera.DepthCamera` fields plus ``frames`` (fused per observation).
+        solver: :class:`~sandsim.world.sim.solver.SolverParams` fields.
+        spatula: :class:`~sandsim.world.sim.scene.SpatulaParams` fields.
+        camera: :class:`~sandsim.world.sim.camera.DepthCamera` fields plus ``frames`` (fused per observation).
         walls: workspace walls keep the material on the table.
         z_max_m: domain height (m).
         initial_settle_s: at most this long to settle the initial distribution (s).
-        pile_cache: reuse a settled initial pile from :mod:`sandsim.sim.pile_cache` when the same
+        pile_cache: reuse a settled initial pile from :mod:`sandsim.world.sim.pile_cache` when the same
             one was settled before (bit-identical to settling it again); ``False``: always settle.
         pile_cache_dir: the cache's folder (``None``: ``$SANDSIM_CACHE_DIR/piles`` or
             ``~/.cache/sandsim/piles``).
@@ -57,11 +57,11 @@ class SimWorld(World):
                  camera=None, walls: bool = True, z_max_m: float = 0.6, initial_settle_s: float = 4.0,
                  pile_cache: bool = True, pile_cache_dir=None, **_ignored):
         super().__init__(grid, volume_m3)
-        from sandsim.sim.camera import DepthCamera
-        from sandsim.sim.materials import load_material
-        from sandsim.sim.runtime import ARCHS
-        from sandsim.sim.scene import Scene, SpatulaParams
-        from sandsim.sim.solver import SolverParams
+        from sandsim.world.sim.camera import DepthCamera
+        from sandsim.world.sim.materials import load_material
+        from sandsim.world.sim.runtime import ARCHS
+        from sandsim.world.sim.scene import Scene, SpatulaParams
+        from sandsim.world.sim.solver import SolverParams
 
         if arch not in ARCHS:
             raise ValueError(f"backend.arch={arch!r} is not a Taichi architecture; valid: {', '.join(ARCHS)}")
@@ -80,7 +80,7 @@ class SimWorld(World):
             raise ValueError(f"backend.pile_cache={pile_cache!r} must be true or false")
         if pile_cache_dir is not None and not isinstance(pile_cache_dir, str):
             raise ValueError(f"backend.pile_cache_dir={pile_cache_dir!r} must be a folder path or null")
-        from sandsim.sim.pile_cache import PileCache
+        from sandsim.world.sim.pile_cache import PileCache
 
         self.pile_cache = PileCache(pile_cache_dir) if pile_cache else None
         self.n_particles = self.material.particles_for_volume(self.volume_m3)
@@ -97,7 +97,7 @@ class SimWorld(World):
     def check_initial(self, init: InitialDistribution) -> None:
         """Refuse, before the run, an initial distribution whose spawning columns rise above
         ``z_max_m`` (e.g. 5.5 litres as one 10 cm pile on a 1 m table)."""
-        from sandsim.sim.spawn import spawn_top_m
+        from sandsim.world.sim.spawn import spawn_top_m
 
         r = self.material.radius_m
         top = spawn_top_m(init, self.n_particles, r, self.grid.extent_m)
@@ -109,7 +109,7 @@ class SimWorld(World):
                              + (f" or wider piles ({widen})" if widen else ""))
 
     def reset(self, init: InitialDistribution) -> None:
-        from sandsim.sim.solver import SimulationError
+        from sandsim.world.sim.solver import SimulationError
 
         rng = np.random.default_rng([int(init.seed), 99])
         scene = self.scene
@@ -117,7 +117,7 @@ class SimWorld(World):
             pos = scene.spawn_positions(init, self.n_particles, rng)
             cache, key, hit = self.pile_cache, None, None
             if cache is not None:
-                from sandsim.sim.runtime import ensure_taichi
+                from sandsim.world.sim.runtime import ensure_taichi
 
                 key = cache.key(scene, pos, self.initial_settle_s, 1e-3, ensure_taichi(scene.solver.arch))
                 hit = cache.load(key)
@@ -140,7 +140,7 @@ class SimWorld(World):
         return self.scene.heightmap()
 
     def execute(self, sweep: Sweep) -> dict:
-        from sandsim.sim.solver import SimulationError
+        from sandsim.world.sim.solver import SimulationError
 
         if not self._reset:
             raise RuntimeError("SimWorld.execute() before reset()")
@@ -152,7 +152,7 @@ class SimWorld(World):
 
     def execute_tool_path(self, t_s, position_m, yaw_rad) -> dict:
         """Replay an arbitrary spatula path (e.g. the forward kinematics of a joint trajectory)."""
-        from sandsim.sim.solver import SimulationError
+        from sandsim.world.sim.solver import SimulationError
 
         try:
             return self.scene.execute_tool_path(t_s, position_m, yaw_rad)

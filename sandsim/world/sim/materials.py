@@ -14,7 +14,7 @@ from pathlib import Path
 __all__ = ["Material", "load_material", "material_names", "MATERIAL_DIR"]
 
 #: Where the material files live.
-MATERIAL_DIR = Path(__file__).resolve().parents[2] / "conf" / "material"
+MATERIAL_DIR = Path(__file__).resolve().parents[3] / "conf" / "material"
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from sandsim.inits import InitialDistribution
+from sandsim.tasks.inits import InitialDistribution
 from tabletop.errors import WorldError
 from tabletop.heightmap import Grid, HeightMap, Sweep
 
@@ -54,7 +54,7 @@ class World(ABC):
         return None
 
     #: :meth:`restore` continues exactly where :meth:`state` was taken (simulated worlds); ``False``
-    #: for a real cell, which a resumed episode observes afresh (:mod:`sandsim.checkpoint`)
+    #: for a real cell, which a resumed episode observes afresh (:mod:`sandsim.experiment.checkpoint`)
     resumes_exactly = False
 
     def state(self):

@@ -6,7 +6,7 @@ This check composes the command line first and, when that fails, prints one line
 ``sandsim: error: ...`` naming the setting (and the valid keys or options there) and exits with
 status 2, the status of every other configuration error, before anything is written. A number that is
 not finite (``nan``, ``inf``, ``-inf``, ``1e400``) in any override, sweeps included, is refused the
-same way (:func:`non_finite`; :func:`sandsim.episode.build` refuses one from a config file).
+same way (:func:`non_finite`; :func:`sandsim.experiment.episode.build` refuses one from a config file).
 
 The check reads the config search path Hydra's app reads (:class:`ConfigSearch`): ``conf/``, the
 directory of ``--config-dir DIR`` (``-cd DIR``) and the entries of ``hydra.searchpath=[...]``, so a
@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from omegaconf import DictConfig
 
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 __all__ = ["config_error_message", "compose_command_line", "check_or_exit", "non_finite", "FINITE", "ConfigSearch"]
 

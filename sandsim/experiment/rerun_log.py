@@ -1,6 +1,6 @@
 """Rerun recording of an episode: ``run.rrd`` in the run folder (open it with ``rerun run.rrd``).
 
-:class:`RerunLogger` is an :class:`~sandsim.episode.EpisodeCallback`. It observes the episode and logs,
+:class:`RerunLogger` is an :class:`~sandsim.experiment.episode.EpisodeCallback`. It observes the episode and logs,
 on a ``sweep`` timeline (sequence: 0 is the initial state, ``k`` the state after sweep ``k``):
 
 ==============================  ==============================================================
@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sandsim.episode import EpisodeCallback
+from sandsim.experiment.episode import EpisodeCallback
 
 __all__ = ["RerunLogger", "blueprint", "ENTITIES"]
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sandsim import font, shapes
+from sandsim.tasks import font, shapes
 from tabletop.heightmap import HeightMap
 
 __all__ = ["Task", "Gather", "Separate", "Letter", "Image", "Level", "mask_profile", "nominal_centres"]

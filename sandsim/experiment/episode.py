@@ -31,9 +31,9 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from planners.base import Planner, PlannerError, TargetReached
 from planners.heightmap import Grid, HeightMap, Sweep
 from planners.metrics import DEFAULT_GRADE_TOLERANCE_M, DEFAULT_IOU_THRESHOLD_M, emd_mm, grade_errors, iou
-from sandsim.inits import InitialDistribution
-from sandsim.io import CsvAppender, atomic_save_npz, atomic_write_json
-from sandsim.limits import check_grid_size, check_memory
+from sandsim.tasks.inits import InitialDistribution
+from tabletop.io import CsvAppender, atomic_save_npz, atomic_write_json
+from sandsim.experiment.limits import check_grid_size, check_memory
 from sandsim.tasks import Task
 from sandsim.world import World, WorldError
 
@@ -78,7 +78,7 @@ class Episode:
     meta: dict = field(default_factory=dict)
     progress: bool = True
     grade_tolerance_m: float = DEFAULT_GRADE_TOLERANCE_M
-    checkpoint: bool = True         # checkpoint.pkl after every sweep (sandsim.checkpoint)
+    checkpoint: bool = True         # checkpoint.pkl after every sweep (sandsim.experiment.checkpoint)
     checkpoint_keep: str = "latest"
     resume: bool = True             # continue from the run folder's checkpoint when it has one
     initial_row: dict = field(default_factory=dict)  # metrics.csv's row 0, set by run_episode before on_start
@@ -217,7 +217,7 @@ def build(cfg: DictConfig) -> Episode:
     planner = _built(_instantiate(cfg.planner, "planner"), Planner, "planner")
     # the task's blade rule: a grading task holds the blade at its surface (Planner.set_task)
     planner.set_task(bool(getattr(task, "grades", False)), task.blade_height_m)
-    try:  # a map too large for the memory its transport problems need (sandsim.limits)
+    try:  # a map too large for the memory its transport problems need (sandsim.experiment.limits)
         check_memory(grid, size, resolution, planner)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
@@ -273,8 +273,8 @@ def build(cfg: DictConfig) -> Episode:
 
 
 def _checkpoint_settings(cfg) -> tuple[bool, str, bool]:
-    """``(checkpoint.enabled, checkpoint.keep, resume)``, checked (see :mod:`sandsim.checkpoint`)."""
-    from sandsim.checkpoint import KEEP
+    """``(checkpoint.enabled, checkpoint.keep, resume)``, checked (see :mod:`sandsim.experiment.checkpoint`)."""
+    from sandsim.experiment.checkpoint import KEEP
 
     node = cfg.get("checkpoint")
     node = {} if node is None else node
@@ -312,7 +312,7 @@ def _check_settings(cfg: DictConfig, key: str = "") -> None:
     inf, -inf), naming its key."""
     from omegaconf.errors import OmegaConfBaseException
 
-    from sandsim.cli_checks import non_finite
+    from sandsim.experiment.cli_checks import non_finite
 
     try:
         settings = OmegaConf.to_container(cfg, resolve=True)
@@ -414,7 +414,7 @@ def _check_workspace(size: tuple[float, ...], resolution: float, origin: tuple[f
 
 def _number(value, key: str) -> float:
     """``value`` as a finite float, or a :class:`ConfigError` naming ``key``."""
-    from sandsim.cli_checks import FINITE
+    from sandsim.experiment.cli_checks import FINITE
 
     try:
         number = float(value)
@@ -450,7 +450,7 @@ def no_task_message() -> str:
 
 def available(group: str) -> list[str]:
     """Option names of a config group (the YAML files under conf/<group>/)."""
-    root = Path(__file__).resolve().parent.parent / "conf" / group
+    root = Path(__file__).resolve().parents[2] / "conf" / group
     return sorted(p.stem for p in root.glob("*.yaml"))
 
 
@@ -490,7 +490,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
     summary["status"] = "running"
     t_start = time.perf_counter()
     clock = _Clock()
-    from sandsim import checkpoint as ckpt
+    from sandsim.experiment import checkpoint as ckpt
 
     fp = ckpt.fingerprint(config, ep.meta)
     try:
@@ -511,7 +511,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
             steps_log = open(out / "steps.jsonl", "w", encoding="utf-8")
             metrics.append({"step": 0, "emd_mm": e0, "iou": i0, "plan_ms": 0.0, **g0})
             current, done, lost, last = initial, 0, 0.0, (e0, i0, g0)
-        else:  # an interrupted episode: on from its last completed sweep (sandsim.checkpoint)
+        else:  # an interrupted episode: on from its last completed sweep (sandsim.experiment.checkpoint)
             with clock("reset"):
                 initial, target, current = saved["initial"], saved["target"], saved["current"]
                 e0, i0, g0 = saved["initial_metrics"]
@@ -624,7 +624,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
 def _resume_lines(path: Path, lines: int):
     """``steps.jsonl`` cut back to its first ``lines`` sweep lines and the event lines among them
     (an earlier resume's ``{"event": "resumed"}``), atomically, open for appending."""
-    from sandsim.io import atomic_write_text
+    from tabletop.io import atomic_write_text
 
     kept, sweeps = [], 0
     if path.exists():

@@ -7,8 +7,8 @@ Hydra's launchers do the looping (basic: in order; ``hydra/launcher=joblib``: lo
    configuration (``summary.json``; ``resume=false`` turns this off), so re-running a multirun into the
    same ``hydra.sweep.dir`` redoes only what is missing. A finished run of a *different* configuration
    in the folder is never overwritten: the job is refused, and ``refused.json`` beside it says why;
-2. adds the :class:`~sandsim.rerun_log.RerunLogger` when ``rerun.enabled`` (writes ``run.rrd``);
-3. runs the episode (:func:`sandsim.episode.run`) and prints one line per finished job.
+2. adds the :class:`~sandsim.experiment.rerun_log.RerunLogger` when ``rerun.enabled`` (writes ``run.rrd``);
+3. runs the episode (:func:`sandsim.experiment.episode.run`) and prints one line per finished job.
 
 A failed job in a multirun leaves ``failed.json`` (the world failed, the configuration was invalid, or
 the episode raised) and the multirun goes on; :class:`MultirunTally` prints the count of finished,
@@ -26,9 +26,9 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from sandsim.config_compare import (METRIC_ONLY_KEYS, NON_RESULT_KEYS,  # noqa: F401
+from sandsim.experiment.config_compare import (METRIC_ONLY_KEYS, NON_RESULT_KEYS,  # noqa: F401
                                     comparable_config, config_differences)
-from sandsim.io import atomic_write_json
+from tabletop.io import atomic_write_json
 
 __all__ = ["run_job", "finished_summary", "ResumeError", "MultirunTally", "comparable_config",
            "SKIPPED", "FINISHED", "FAILED"]
@@ -72,7 +72,7 @@ def finished_summary(out_dir, cfg: DictConfig) -> dict | None:
 
 def with_rerun(cfg: DictConfig, out_dir) -> DictConfig:
     """``cfg`` with the Rerun logger added to ``callbacks`` when ``rerun.enabled`` is true."""
-    from sandsim.episode import ConfigError
+    from sandsim.experiment.episode import ConfigError
 
     opts = cfg.get("rerun")
     if opts is not None and not isinstance(opts, DictConfig):
@@ -87,7 +87,7 @@ def with_rerun(cfg: DictConfig, out_dir) -> DictConfig:
     with open_dict(cfg):
         if cfg.get("callbacks") is None:
             cfg.callbacks = {}
-        cfg.callbacks["rerun"] = {"_target_": "sandsim.rerun_log.RerunLogger",
+        cfg.callbacks["rerun"] = {"_target_": "sandsim.experiment.rerun_log.RerunLogger",
                                   "path": str(Path(out_dir) / "run.rrd"), **extra}
     return cfg
 
@@ -98,7 +98,7 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
     Returns ``(status, summary)`` with status :data:`SKIPPED`, :data:`FINISHED` or :data:`FAILED`.
     In a single run, errors propagate (the CLI turns them into exit codes); in a multirun they are
     written to ``failed.json`` and printed, so the other jobs go on."""
-    from sandsim.episode import ConfigError, one_line, run
+    from sandsim.experiment.episode import ConfigError, one_line, run
     from sandsim.world import WorldError
 
     out = Path(out_dir)
@@ -118,10 +118,10 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
         # a rerun replaces an earlier failure; stale files must not outlive it
         for stale in ("failed.json", "summary.json", REFUSED_FILE):
             (out / stale).unlink(missing_ok=True)
-    if multirun and "sandsim.sim.runtime" in sys.modules:
+    if multirun and "sandsim.world.sim.runtime" in sys.modules:
         # a reused worker keeps its Taichi runtime (and its compiled kernels) from job to job; a job on
         # another backend.arch restarts it
-        sys.modules["sandsim.sim.runtime"].allow_restart(True)
+        sys.modules["sandsim.world.sim.runtime"].allow_restart(True)
     try:
         try:
             job_cfg = with_rerun(cfg, out)
@@ -134,7 +134,7 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
             # starts over once on another fresh runtime
             print(f"sandsim: Taichi failed to launch its first kernel ({exc}); retrying the job once on a "
                   f"fresh Taichi runtime  -> {out}", file=sys.stderr, flush=True)
-            sys.modules["sandsim.sim.runtime"].reset_taichi()
+            sys.modules["sandsim.world.sim.runtime"].reset_taichi()
             summary = run(job_cfg, out)
     except WorldError as exc:  # the episode wrote failed.json and its metrics so far
         print(f"sandsim: the episode stopped: {exc} (metrics so far are in {out})", file=sys.stderr)
@@ -156,8 +156,8 @@ def run_job(cfg: DictConfig, out_dir, multirun: bool = False) -> tuple[str, dict
 
 def _fresh_taichi_after_a_failure() -> None:
     """The next job of this worker starts on a fresh Taichi runtime (whatever the failed one left)."""
-    if "sandsim.sim.runtime" in sys.modules:
-        sys.modules["sandsim.sim.runtime"].reset_taichi()
+    if "sandsim.world.sim.runtime" in sys.modules:
+        sys.modules["sandsim.world.sim.runtime"].reset_taichi()
 
 
 def is_job_interrupted(exc: BaseException) -> bool:
@@ -172,7 +172,7 @@ def is_taichi_launch_glitch(exc: BaseException) -> bool:
     if not isinstance(exc, RuntimeError) or str(exc).strip() != "argument not found":
         return False
     tb = traceback.extract_tb(exc.__traceback__)
-    return "sandsim.sim.runtime" in sys.modules and any("taichi" in f.filename and "kernel_impl" in f.filename
+    return "sandsim.world.sim.runtime" in sys.modules and any("taichi" in f.filename and "kernel_impl" in f.filename
                                                         for f in tb)
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from planners.heightmap import Grid, HeightMap, Sweep
 from planners.push_model import push
-from sandsim.inits import InitialDistribution
+from sandsim.tasks.inits import InitialDistribution
 from sandsim.world import World
 
 __all__ = ["PushModelWorld"]

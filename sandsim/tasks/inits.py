@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sandsim import shapes
+from sandsim.tasks import shapes
 from tabletop.heightmap import Grid, HeightMap
 
 __all__ = ["InitialDistribution", "INIT_NAMES", "DEFAULT_SWEEPS"]

@@ -51,8 +51,8 @@ import numpy as np
 from hardware.errors import RobotFault
 from hardware.timing import DT_S
 from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, Grid, HeightMap, Sweep
-from sandsim.inits import InitialDistribution
-from sandsim.io import atomic_save_npz
+from sandsim.tasks.inits import InitialDistribution
+from tabletop.io import atomic_save_npz
 from sandsim.world import World, WorldError
 
 FAULTS_FILE = "faults.jsonl"
@@ -152,7 +152,7 @@ class HardwareWorld(World):
             if fake_world == "sim":
                 self.scene = self._make_sim(grid, volume_m3, _plain(sim))
             else:
-                from sandsim.backends.push_model import PushModelWorld
+                from sandsim.world.backends.push_model import PushModelWorld
 
                 self.scene = PushModelWorld(grid, volume_m3, keep_lateral=bool(fake.get("keep_lateral", True)))
         self.contact_tol_m = float(fake.get("contact_tol_m", 0.002))
@@ -219,7 +219,7 @@ class HardwareWorld(World):
     def _make_sim(self, grid, volume_m3, sim: dict):
         """The Taichi simulator as the fake world (``backend.fake.world=sim``): settings are those of
         ``backend=sim`` (``conf/backend/sim.yaml``), under ``backend.sim``."""
-        from sandsim.backends.sim import SimWorld
+        from sandsim.world.backends.sim import SimWorld
 
         sim_blade_width_m = DEFAULT_SPATULA_WIDTH_M  # execute_tool_path replays a blade this wide
 
@@ -435,7 +435,7 @@ class HardwareWorld(World):
         * Simulator (``fake.world=sim``): the blade's pose ``T_table_tool(q)`` — the centre of its
           lower edge and its yaw ``atan2(R_10, R_00)`` (the blade normal, the direction it pushes;
           a flat blade pushes the same either way) — every ``path_period_s`` of the motion is
-          replayed by :meth:`sandsim.backends.sim.SimWorld.execute_tool_path`, which interpolates
+          replayed by :meth:`sandsim.world.backends.sim.SimWorld.execute_tool_path`, which interpolates
           it linearly at every substep: approach, descent, sweep, lift and retreat all touch (or
           miss) the grains exactly where the arm would.
         * Push model: the blade is in contact while its edge is within ``contact_tol_m`` of the

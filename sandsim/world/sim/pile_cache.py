@@ -4,14 +4,14 @@ Resetting an episode lays out its initial distribution as particles and lets the
 ``initial_settle_s`` of simulated time (4 s, some 1 900 substeps: most of a short episode's wall
 time). Every episode of a study that shares a material, an initial distribution, a seed and a
 volume settles the same pile; so does every planner compared on it. The settled solver state
-(:meth:`sandsim.sim.solver.GranularSolver.state`) is stored under the SHA-256 of everything that
+(:meth:`sandsim.world.sim.solver.GranularSolver.state`) is stored under the SHA-256 of everything that
 determines it:
 
 * the spawned particle positions themselves (which encode the initial distribution, its seed, the
   volume, the workspace and the particle radius),
 * the material's parameter vector and the solver's settings (:class:`SolverParams`), the domain
   box and walls, the settle time and rest speed,
-* the solver's code: the source of :mod:`sandsim.sim.kernels`, :mod:`sandsim.sim.solver` and this
+* the solver's code: the source of :mod:`sandsim.world.sim.kernels`, :mod:`sandsim.world.sim.solver` and this
   module, Taichi's version and the architecture (a changed kernel never reads an old pile).
 
 A restored pile continues bit for bit as the freshly settled one (tested), so an episode's
@@ -37,7 +37,7 @@ import numpy as np
 
 __all__ = ["PileCache", "default_dir", "code_version"]
 
-log = logging.getLogger("sandsim.sim")
+log = logging.getLogger("sandsim.world.sim")
 
 #: bumped when the stored format changes
 FORMAT = 1
@@ -57,7 +57,7 @@ def code_version(arch: str) -> str:
     if arch not in _CODE:
         import taichi as ti
 
-        from sandsim.sim import kernels, solver
+        from sandsim.world.sim import kernels, solver
 
         h = hashlib.sha256(f"format {FORMAT} taichi {ti.__version__} arch {arch}".encode())
         for mod in (kernels, solver):
@@ -111,7 +111,7 @@ class PileCache:
 
     def store(self, key: str, state: dict, info: dict) -> None:
         """Write an entry atomically (a failure to write only logs: the cache is an optimisation)."""
-        from sandsim.io import atomic_write_bytes
+        from tabletop.io import atomic_write_bytes
 
         buf = io.BytesIO()
         np.savez_compressed(buf, **state, **{f"info_{k}": np.asarray(v) for k, v in info.items()})

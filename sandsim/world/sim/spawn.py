@@ -72,7 +72,7 @@ def _round_counts(expected: np.ndarray, n: int) -> np.ndarray:
 def spawn_from_profile(init, n_particles: int, radius_m: float, region_m, rng, z_max_m: float = 1.0,
                        supersample: int = 4) -> np.ndarray:
     """``n_particles`` positions ``(N, 3)`` (m) laid out after ``init``'s profile (a
-    :class:`sandsim.inits.InitialDistribution`) in ``region_m = (x0, x1, y0, y1)``.
+    :class:`sandsim.tasks.inits.InitialDistribution`) in ``region_m = (x0, x1, y0, y1)``.
 
     Raises ``ValueError`` when the columns would rise above ``z_max_m``.
     """

@@ -2,7 +2,7 @@
 
 Python API (see the README's simulator section)::
 
-    from sandsim.sim import Scene
+    from sandsim.world.sim import Scene
     scene = Scene("sand")                       # material by name; Taichi starts on first use
     scene.spawn(init, volume_m3=1e-3, rng=rng)  # particles after an InitialDistribution, settled
     scene.step(0.5)                             # advance 0.5 s
@@ -25,10 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners.heightmap import DEFAULT_SPATULA_WIDTH_M, Grid, HeightMap, Sweep, keep_blade_inside
-from sandsim.sim.camera import DepthCamera
-from sandsim.sim.materials import Material, load_material
-from sandsim.sim.solver import GranularSolver, SimulationError, SolverParams
-from sandsim.sim.spawn import lattice_capacity, spawn_from_profile
+from sandsim.world.sim.camera import DepthCamera
+from sandsim.world.sim.materials import Material, load_material
+from sandsim.world.sim.solver import GranularSolver, SimulationError, SolverParams
+from sandsim.world.sim.spawn import lattice_capacity, spawn_from_profile
 
 __all__ = ["Scene", "SpatulaParams", "SimulationError", "sweep_tool_path", "check_resolution", "min_resolution_m",
            "MIN_CELL_DIAMETERS", "MIN_CELL_PIXELS"]
@@ -160,7 +160,7 @@ class Scene:
         camera: a :class:`DepthCamera` (default: 0.8 m above the centre, 320 x 320 px).
         camera_frames: depth frames fused per observation.
         arch: Taichi architecture.
-        fuser: keyword arguments of :class:`sandsim.sensing.HeightMapFuser` (default: no outlier
+        fuser: keyword arguments of :class:`tabletop.sensing.HeightMapFuser` (default: no outlier
             rejection, ``outlier_m=None``: a rendered image has no flying pixels, and a steep ridge
             rises more than the default 3 cm within one 2 cm cell, so its top would be rejected).
     """
@@ -296,8 +296,8 @@ class Scene:
 
     def heightmap(self) -> HeightMap:
         """The sensed height map on :attr:`grid`: ``camera_frames`` depth images, each turned into
-        a table-frame point cloud and fused by :class:`sandsim.sensing.HeightMapFuser`."""
-        from sandsim.sensing import HeightMapFuser
+        a table-frame point cloud and fused by :class:`tabletop.sensing.HeightMapFuser`."""
+        from tabletop.sensing import HeightMapFuser
 
         if self._fuser is None:
             self._fuser = HeightMapFuser(self.grid, **{"z_max_m": self.z_max_m, **self.fuser_kwargs})

@@ -463,6 +463,19 @@ def test_the_oracle_benchmark_executes_ours_choice_lookaheads_choice_then_the_be
             mod.main(bad)
 
 
+def test_the_oracle_over_ours_executes_the_best_length_of_each_of_the_best_edges():
+    from benchmarks.oracle import bench_oracle as mod
+
+    # candidates 0-2 share one start (one sampled edge, three lengths), 3-4 another, 5 a third
+    starts = np.array([[0.1, 0.1]] * 3 + [[0.2, 0.3]] * 2 + [[0.4, 0.1]])
+    order = np.array([1, 0, 4, 2, 5, 3])                       # by proxy score, best first
+    assert mod.distinct_starts(order, starts, k=3) == [1, 4, 5]
+    assert mod.distinct_starts(order, starts, k=2) == [1, 4]
+    for bad in (["--planner", "max_ot", "--out", "x"], ["--planner", "ours", "--value", "emd+trap", "--out", "x"]):
+        with pytest.raises(SystemExit):
+            mod.main(bad)
+
+
 def test_the_oracle_record_pairs_each_episode_with_ours_and_lookahead_on_the_same_seed(tmp_path, capsys):
     import json
 

@@ -2,6 +2,7 @@
 
     python benchmarks/levelling/check_rows.py [--per-group 1] [--seed 2026] [--sweeps 8]
         [--out /tmp/sandsim_level_check] [--md benchmarks/levelling/rerun_check.md]
+        [--tree CHECKOUT] [--reference DIR]
 
 The simulator rows of ``runs.csv`` (1 m x 1 m, 120-200 sweeps, 13-15 min each on one core) are too long
 to re-run whole as a routine check, and their final EMD is the end of a chaotic process: a change
@@ -11,6 +12,12 @@ anywhere shows at once in the steps that follow it. So this draws ``--per-group`
 ``metrics.csv`` row (``emd_mm``, ``iou``, ``rms_mm``, ``max_abs_mm``, ``within_tol``; not ``plan_ms``)
 with the record's (``runs_summary.tar.xz``). A row passes when every value is equal as written (to the
 record's 9 decimals). Exits 1 when a row does not, or fails to run.
+
+``--tree`` runs the episodes in another checkout (e.g. ``git worktree add /tmp/old <commit>``) and
+``--reference DIR`` compares with an earlier invocation's ``--out`` instead of the record: the two
+together show that a change between two commits changes no step of these rows, also where the record
+itself was made by older code (the simulator rows were run before the height-map fix of 86e1169, which
+changed every sensed map, so today's code re-runs them only from that fix on).
 """
 
 from __future__ import annotations
@@ -66,13 +73,14 @@ def mismatches(recorded: list[dict], rerun: list[dict], sweeps: int) -> list[str
     return out
 
 
-def rerun(row: dict, sweeps: int, out: Path) -> tuple[list[dict] | None, float, str]:
-    """Re-run the row's first ``sweeps`` sweeps; (its metrics.csv rows or None, wall seconds, stderr tail)."""
+def rerun(row: dict, sweeps: int, out: Path, tree: Path = ROOT) -> tuple[list[dict] | None, float, str]:
+    """Re-run the row's first ``sweeps`` sweeps in the checkout ``tree``; (its metrics.csv rows or None,
+    wall seconds, stderr tail)."""
     run_dir = out / row["run"]
     cmd = [sys.executable, "-m", "sandsim", *shlex.split(row["overrides"]), f"sweeps={sweeps}",
            f"hydra.run.dir={run_dir}", "resume=false"]
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    p = subprocess.run(cmd, cwd=tree, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     try:
         return list(csv.DictReader(open(run_dir / "metrics.csv", encoding="utf-8"))), wall, ""
@@ -87,30 +95,41 @@ def main(argv=None) -> int:
     ap.add_argument("--sweeps", type=int, default=8, help="sweeps re-run of each row (at least 1)")
     ap.add_argument("--out", default="/tmp/sandsim_level_check")
     ap.add_argument("--md", default=None, help="also write the table here (markdown)")
+    ap.add_argument("--tree", default=str(ROOT), help="the checkout whose code re-runs the rows")
+    ap.add_argument("--reference", default=None, help="compare with this earlier --out, not the record")
     a = ap.parse_args(argv)
     if a.per_group < 1:
         ap.error(f"--per-group must be at least 1, got {a.per_group}")
     if a.sweeps < 1:
         ap.error(f"--sweeps must be at least 1, got {a.sweeps}")
+    if not (Path(a.tree) / "sandsim" / "__main__.py").is_file():
+        ap.error(f"--tree {a.tree}: not a sandsim checkout (no sandsim/__main__.py)")
+    if a.reference is not None and not Path(a.reference).is_dir():
+        ap.error(f"--reference {a.reference}: no such folder (an earlier --out)")
     rows = list(csv.DictReader(open(HERE / "runs.csv", encoding="utf-8")))
     picked = pick_rows(rows, a.per_group, a.seed)
     lines = [f"| init | planner | run | steps 0-{a.sweeps} equal | first difference | wall (s) |",
              "|---|---|---|---|---|---|"]
     bad = 0
     for row in picked:
-        got, wall, err = rerun(row, a.sweeps, Path(a.out))
+        got, wall, err = rerun(row, a.sweeps, Path(a.out), Path(a.tree))
         if got is None:
             bad += 1
             print(f"FAILED {row['run']}: {err}", file=sys.stderr)
             lines.append(f"| {row['init']} | {row['planner']} | {row['run']} | failed | | {wall:.0f} |")
         else:
-            diff = mismatches(recorded_steps(HERE / "runs_summary.tar.xz", row["run"]), got, a.sweeps)
+            if a.reference is None:
+                want = recorded_steps(HERE / "runs_summary.tar.xz", row["run"])
+            else:
+                want = list(csv.DictReader(open(Path(a.reference) / row["run"] / "metrics.csv", encoding="utf-8")))
+            diff = mismatches(want, got, a.sweeps)
             bad += bool(diff)
             lines.append(f"| {row['init']} | {row['planner']} | {row['run']} | {'no' if diff else 'yes'} | "
                          f"{diff[0] if diff else '-'} | {wall:.0f} |")
         print(lines[-1], flush=True)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    verdict = (f"{len(picked) - bad} of {len(picked)} rows equal to the record in every compared value of steps "
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=a.tree, capture_output=True, text=True).stdout.strip()
+    against = "the record" if a.reference is None else f"the runs in {a.reference}"
+    verdict = (f"{len(picked) - bad} of {len(picked)} rows equal to {against} in every compared value of steps "
                f"0-{a.sweeps} (commit {commit}, {platform.machine()}, {os.cpu_count()} cores, Python "
                f"{platform.python_version()})")
     print(verdict)

@@ -84,6 +84,7 @@ nav:
       - "Reproduction: re-run check": benchmarks/reproduction/rerun_check.md
       - "Record: levelling": benchmarks/levelling/README.md
       - "Levelling: report": benchmarks/levelling/report.md
+      - "Levelling: re-run check": benchmarks/levelling/rerun_check.md
       - "Record: LOOKAHEAD": benchmarks/lookahead/README.md
       - "Record: oracle": benchmarks/oracle/README.md
       - "Record: planner headroom": benchmarks/headroom/README.md

@@ -32,10 +32,11 @@ equally optimal plan; the paper's method is ``mode="full"``.
 
 from __future__ import annotations
 
+import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from planners.heightmap import EmptyHeightMapError, HeightMap
 
@@ -99,6 +100,46 @@ def check_solver(solver: str, mode: str = "full", solver_key: str = "solver", mo
 def _check_pair(source: HeightMap, target: HeightMap) -> None:
     if not source.same_grid(target):
         raise ValueError(f"source and target height maps are on different grids: {source.grid} vs {target.grid}")
+
+
+def _pot():
+    """POT's ``ot`` module, imported without running ``ot.datasets`` (toy data generators, which alone
+    pull in ``scipy.stats``: about 1 s, half of ``import ot``): the package's ``__init__`` imports it,
+    but nothing in POT uses it. Here it is a stand-in module that runs the real ``ot/datasets.py`` in
+    place on the first attribute looked up in it, so ``ot.datasets`` still works for whoever uses it.
+    The solvers are POT's own, unchanged."""
+    ot = sys.modules.get("ot")
+    if ot is not None:
+        return ot
+    stand_in = None
+    if "ot.datasets" not in sys.modules:
+        import importlib.util
+
+        root = importlib.util.find_spec("ot")
+        locations = list(root.submodule_search_locations or []) if root is not None else []
+        path = os.path.join(locations[0], "datasets.py") if locations else ""
+        if os.path.isfile(path):
+            spec = importlib.util.spec_from_file_location("ot.datasets", path)
+            datasets = importlib.util.module_from_spec(spec)
+
+            def load_on_first_use(name, module=datasets, spec=spec):
+                del module.__dict__["__getattr__"]
+                try:
+                    spec.loader.exec_module(module)
+                except BaseException:
+                    module.__dict__["__getattr__"] = load_on_first_use  # try again next time
+                    raise
+                return getattr(module, name)
+
+            datasets.__getattr__ = load_on_first_use
+            sys.modules["ot.datasets"] = stand_in = datasets
+    try:
+        import ot
+    except BaseException:  # POT missing or broken: leave no stand-in behind
+        if stand_in is not None and sys.modules.get("ot.datasets") is stand_in:
+            del sys.modules["ot.datasets"]
+        raise
+    return ot
 
 
 def _cost_matrix(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
@@ -186,14 +227,16 @@ def _stencil_plan(a_full, b_full, source: HeightMap, xy, solver: str, mode: str)
 
 
 def _solve_pot(a, b, cost, num_iter_max):
-    import ot
+    ot = _pot()
 
     plan = ot.emd(a, b, cost, numItermax=num_iter_max, check_marginals=False)
     rows, cols = np.nonzero(plan > 0)
     return rows, cols, plan[rows, cols]
 
 
-def _equality_matrix(n: int, m: int) -> sp.csc_matrix:
+def _equality_matrix(n: int, m: int) -> "sp.csc_matrix":
+    import scipy.sparse as sp
+
     # Row sums (n constraints) then column sums (m constraints) of the flattened n x m plan.
     rows_sum = sp.kron(sp.eye(n), np.ones((1, m)))
     cols_sum = sp.kron(np.ones((1, n)), sp.eye(m))
@@ -215,6 +258,7 @@ def _solve_lp_highs(a, b, cost):
 
 def _solve_lp_clarabel(a, b, cost, threshold):
     import clarabel
+    import scipy.sparse as sp
 
     n, m = cost.shape
     A_eq = _equality_matrix(n, m)
@@ -386,7 +430,7 @@ def coarse_mean_distance_cells(excess: np.ndarray, lack: np.ndarray, shape: tupl
     mass and ``h`` the fine cell (= 1 here). Excess and lack that lie side by side cancel within a
     block, so the estimate is small for local rearrangements and close to the true mean distance for
     long-range transport. About 10 ms at 25 x 25 blocks."""
-    import ot
+    ot = _pot()
 
     nx, ny = shape
     b = max(1, -(-max(nx, ny) // coarse_cells))
@@ -417,7 +461,8 @@ def _flow_network_simplex(tails, heads, lengths, supply, demand):
     ``K`` the total supply that always holds, so both problems have the same optimum. The masses are
     integers, so the simplex's vertex flow is integral (a network matrix is totally unimodular).
     Returns ``(tails, heads, flow_units)`` of the arcs carrying flow."""
-    import ot
+    import scipy.sparse as sp
+    ot = _pot()
 
     n = supply.size
     cells = np.arange(n, dtype=np.int64)

@@ -152,3 +152,30 @@ def test_the_default_is_pot_up_to_50_by_50_cells_and_the_stencil_above(shape, so
     for field in ("src", "tgt", "mass"):
         np.testing.assert_array_equal(getattr(default, field), getattr(explicit, field))
     assert default.cost_m == explicit.cost_m
+
+
+def test_ot_is_imported_without_scipy_stats_and_the_episode_imports_neither():
+    """``import sandsim.episode`` imports neither POT nor scipy.sparse (an episode needs them only once
+    it solves); POT comes in without ``ot.datasets``'s scipy.stats (about 1 s), and ``ot.datasets``
+    still works when used."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import sys\n"
+        "import sandsim.episode\n"
+        "print(sorted(m for m in ('ot', 'scipy.sparse', 'scipy.stats') if m in sys.modules))\n"
+        "from planners.ot import _pot, transport_plan\n"
+        "ot = _pot()\n"
+        "import numpy as np\n"
+        "assert ot.emd2(np.ones(2) / 2, np.ones(2) / 2, 1 - np.eye(2)) == 0.0\n"
+        "print('scipy.stats' in sys.modules)\n"
+        "from ot.datasets import make_1D_gauss\n"
+        "assert make_1D_gauss(5, 2, 1).shape == (5,) and ot.datasets.make_1D_gauss is make_1D_gauss\n"
+        "print('scipy.stats' in sys.modules)\n")
+    root = Path(__file__).resolve().parents[1]
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["[]", "False", "True"], res.stdout
+

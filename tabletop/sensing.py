@@ -62,7 +62,19 @@ def transform_points(points_m: np.ndarray, T: np.ndarray) -> np.ndarray:
         raise ValueError(f"points must be (N, 3), got shape {p.shape}")
     if T.shape != (4, 4):
         raise ValueError(f"T must be a 4 x 4 homogeneous transform, got shape {T.shape}")
-    return p @ T[:3, :3].T + T[:3, 3]
+    R, t = T[:3, :3], T[:3, 3]
+    if (np.count_nonzero(R, axis=1) == 1).all() and np.all(t != 0) and np.isfinite(T).all() and np.isfinite(p).all():
+        # Axis-aligned (the simulator's camera looks straight down): each coordinate is one product plus
+        # the offset, exact whatever the order of the sum, so the same bits as the matrix product below,
+        # without BLAS (in a process running Taichi's threads, OpenBLAS's threads made that product of a
+        # 320 x 320 frame take 30-40 ms; this takes 2 ms). A zero product's sign is lost in the nonzero offset.
+        out = np.empty((p.shape[0], 3))
+        for j in range(3):
+            k = int(np.flatnonzero(R[j])[0])
+            np.multiply(p[:, k], R[j, k], out=out[:, j])
+            out[:, j] += t[j]
+        return out
+    return p @ R.T + t
 
 
 class HeightMapFuser:
@@ -110,8 +122,10 @@ class HeightMapFuser:
         p = np.asarray(points_table_m, dtype=float)
         if p.ndim != 2 or p.shape[1] != 3:
             raise ValueError(f"points must be (N, 3) in the table frame, got shape {p.shape}")
-        p = p[np.all(np.isfinite(p), axis=1)]
-        keep = self.grid.contains(p[:, :2]) & (p[:, 2] >= self.z_min_m) & (p[:, 2] <= self.z_max_m)
+        # one mask and one copy: the grid's (finite) rectangle already rejects NaN and infinite x, y
+        keep = self.grid.contains(p[:, :2])
+        z = p[:, 2]
+        keep &= np.isfinite(z) & (z >= self.z_min_m) & (z <= self.z_max_m)
         p = p[keep]
         i, j = self.grid.cell_index(p[:, :2])
         flat = i * self.grid.shape[1] + j

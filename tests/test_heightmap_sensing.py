@@ -142,3 +142,59 @@ def test_fusion_bad_input(grid):
         HeightMapFuser(grid).update(np.zeros((4, 2)))
     with pytest.raises(ValueError, match="depth_m"):
         depth_to_points(np.zeros(5), np.eye(3))
+
+
+def test_transform_points_is_the_matrix_product_bit_for_bit():
+    """``transform_points`` gives the bits of ``p @ R.T + t``, the form every recorded run used: on
+    axis-aligned transforms (the simulator's camera; computed without BLAS), with zeros and negative
+    zeros among the points, and on general ones."""
+    import itertools
+
+    from sandsim.sim.camera import DepthCamera
+
+    rng = np.random.default_rng(3)
+    perms = list(itertools.permutations(range(3)))
+    transforms = [DepthCamera().T_table_cam, DepthCamera((0.5, 1.0), height_m=1.2).T_table_cam]
+    for k in range(60):
+        T = np.eye(4)
+        if k % 3 == 0:
+            q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+            T[:3, :3] = q if k % 2 else rng.normal(size=(3, 3))
+        else:
+            for row, col in enumerate(perms[k % 6]):
+                T[row, col] = rng.choice([-1.0, 1.0]) * (1.0 if k % 2 else 10 ** rng.uniform(-2, 2))
+        T[:3, 3] = rng.normal(size=3)
+        if k % 7 == 0:
+            T[1, 3] = 0.0
+        transforms.append(T)
+    for k, T in enumerate(transforms):
+        n = int(rng.integers(1, 30000))
+        p = rng.normal(size=(n, 3)) * 0.3
+        p[rng.integers(n, size=n // 5)] = 0.0 if k % 2 else -0.0
+        if k % 3 == 1:
+            p = np.asfortranarray(p)
+        elif k % 3 == 2:
+            p = np.repeat(p, 2, axis=1)[:, ::2]
+        got = transform_points(p, T)
+        assert got.tobytes() == (p @ T[:3, :3].T + T[:3, 3]).tobytes() and got.flags.c_contiguous
+
+
+def test_binning_drops_non_finite_and_outside_points_as_before(grid):
+    """``bin`` keeps exactly the finite points inside the grid and the height band (one mask): the
+    same cells, counts, means and variances as filtering the non-finite rows first."""
+    rng = np.random.default_rng(5)
+    p = np.column_stack([rng.uniform(-0.1, 0.6, 20000), rng.uniform(-0.1, 0.6, 20000), rng.normal(0.01, 0.01, 20000)])
+    idx = rng.choice(len(p), 400, replace=False)
+    p[idx[:100], 0] = np.nan
+    p[idx[100:200], 1] = np.inf
+    p[idx[200:300], 2] = -np.inf
+    p[idx[300:], 2] = np.nan
+    for kw in ({"outlier_m": None}, {"outlier_m": 0.01}, {"z_min_m": -np.inf, "z_max_m": np.inf, "outlier_m": None}):
+        f = HeightMapFuser(grid, **kw)
+        mean, var, n = f.bin(p)
+        q = p[np.all(np.isfinite(p), axis=1)]
+        q = q[grid.contains(q[:, :2]) & (q[:, 2] >= f.z_min_m) & (q[:, 2] <= f.z_max_m)]
+        for got, ref in zip((mean, var, n), f.bin(q)):  # the rows filtered out beforehand
+            assert got.tobytes() == ref.tobytes()
+        assert n.sum() == len(q) if kw["outlier_m"] is None else 0 < n.sum() <= len(q)
+        assert np.all(np.isfinite(var[n > 0]))

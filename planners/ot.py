@@ -164,9 +164,40 @@ def transport_plan(
 
     Raises :class:`~planners.heightmap.EmptyHeightMapError` if either map holds no material, and
     ``ValueError`` for an unknown ``solver`` or ``mode``.
+
+    The last :data:`PLAN_MEMO_SIZE` plans of the deterministic solvers are kept: asked again for the
+    same maps (equal heights, grid), solver and settings, it returns a copy of the same plan without
+    solving again (an episode's metric and its planner's next step solve the same problem).
     """
     check_solver(solver, mode)
     _check_pair(source, target)
+    resolved = resolve_solver(solver, source.grid.n_cells)
+    key = None
+    if PLAN_MEMO_SIZE > 0 and resolved in _MEMO_SOLVERS:
+        key = (resolved, mode, float(clarabel_threshold), int(num_iter_max), source.grid,
+               source.heights_m.tobytes(), target.heights_m.tobytes())
+        for k, plan in _plan_memo:
+            if k == key:
+                return _copy_plan(plan)
+    plan = _transport_plan(source, target, solver, mode, clarabel_threshold, num_iter_max)
+    if key is not None:
+        _plan_memo.insert(0, (key, _copy_plan(plan)))
+        del _plan_memo[PLAN_MEMO_SIZE:]
+    return plan
+
+
+#: how many plans :func:`transport_plan` keeps (0: none)
+PLAN_MEMO_SIZE = 2
+_MEMO_SOLVERS = ("pot", "stencil", "stencil32")  # same input, same plan (single-threaded, no randomness)
+_plan_memo: list = []
+
+
+def _copy_plan(plan: TransportPlan) -> TransportPlan:
+    return TransportPlan(plan.src.copy(), plan.tgt.copy(), plan.mass.copy(), plan.src_xy_m.copy(),
+                         plan.tgt_xy_m.copy(), plan.cost_m, plan.solver)
+
+
+def _transport_plan(source, target, solver, mode, clarabel_threshold, num_iter_max) -> TransportPlan:
     try:
         a_full = source.normalised()
     except EmptyHeightMapError as exc:

@@ -179,3 +179,29 @@ def test_ot_is_imported_without_scipy_stats_and_the_episode_imports_neither():
     assert res.returncode == 0, res.stderr
     assert res.stdout.split() == ["[]", "False", "True"], res.stdout
 
+
+def test_a_repeated_problem_is_solved_once_and_its_plan_is_a_fresh_copy(grid, monkeypatch):
+    """The episode's metric and its planner's next step ask for the same plan: the second call returns
+    the first one's plan (bit for bit) without solving again; a changed map, mode or solver solves anew."""
+    import planners.ot as ot_mod
+
+    rng = np.random.default_rng(7)
+    a, b = random_map(grid, rng), random_map(grid, rng)
+    solves = []
+    real = ot_mod._solve_pot
+    monkeypatch.setattr(ot_mod, "_solve_pot", lambda *args: solves.append(1) or real(*args))
+    monkeypatch.setattr(ot_mod, "_plan_memo", [])
+    first = transport_plan(a, b, solver="pot", mode="excess")
+    first_mass = first.mass.copy()
+    first.mass[:] = -1.0  # a caller's changes do not reach the kept plan
+    again = transport_plan(HeightMap(a.heights_m.copy(), grid), b, solver="auto", mode="excess")
+    assert len(solves) == 1
+    assert again.mass.tobytes() == first_mass.tobytes() and again.cost_m == emd_m(a, b)
+    assert len(solves) == 1  # emd_m: the same problem again
+    transport_plan(a, b, solver="pot", mode="full")
+    transport_plan(a, HeightMap(b.heights_m * 2, grid), solver="pot", mode="excess")
+    assert len(solves) == 3
+    monkeypatch.setattr(ot_mod, "PLAN_MEMO_SIZE", 0)
+    monkeypatch.setattr(ot_mod, "_plan_memo", [])
+    fresh = transport_plan(a, b, solver="pot", mode="excess")
+    assert len(solves) == 4 and fresh.mass.tobytes() == first_mass.tobytes()

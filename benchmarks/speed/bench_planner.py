@@ -49,7 +49,10 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from planners import Grid, HeightMap, OursPlanner  # noqa: E402
+import planners.ot  # noqa: E402
 from planners.ot import _cost_matrix  # noqa: E402
+
+planners.ot.PLAN_MEMO_SIZE = 0  # every repeat solves: no plan kept from the run before
 
 
 def maps(n_cells: int, seed: int = 0):

@@ -150,7 +150,7 @@ def test_transform_points_is_the_matrix_product_bit_for_bit():
     zeros among the points, and on general ones."""
     import itertools
 
-    from sandsim.sim.camera import DepthCamera
+    from sandsim.world.sim.camera import DepthCamera
 
     rng = np.random.default_rng(3)
     perms = list(itertools.permutations(range(3)))

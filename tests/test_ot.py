@@ -155,7 +155,7 @@ def test_the_default_is_pot_up_to_50_by_50_cells_and_the_stencil_above(shape, so
 
 
 def test_ot_is_imported_without_scipy_stats_and_the_episode_imports_neither():
-    """``import sandsim.episode`` imports neither POT nor scipy.sparse (an episode needs them only once
+    """``import sandsim.experiment.episode`` imports neither POT nor scipy.sparse (an episode needs them only once
     it solves); POT comes in without ``ot.datasets``'s scipy.stats (about 1 s), and ``ot.datasets``
     still works when used."""
     import subprocess
@@ -164,7 +164,7 @@ def test_ot_is_imported_without_scipy_stats_and_the_episode_imports_neither():
 
     code = (
         "import sys\n"
-        "import sandsim.episode\n"
+        "import sandsim.experiment.episode\n"
         "print(sorted(m for m in ('ot', 'scipy.sparse', 'scipy.stats') if m in sys.modules))\n"
         "from planners.ot import _pot, transport_plan\n"
         "ot = _pot()\n"

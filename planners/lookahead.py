@@ -270,7 +270,8 @@ class LookaheadPlanner(Planner):
         _, first = np.unique(np.round(np.hstack([starts, ends]), 9), axis=0, return_index=True)
         order = np.sort(first)                                   # distinct sweeps, first occurrence kept
         starts, ends, from_ours = starts[order], ends[order], from_ours[order]
-        proxy = self.ours.proxy_scores(starts, ends, sampled.plan)   # against every edge of T*
+        # against every edge of T* (and, with planner.ours.proxy=gain, the material in place)
+        proxy = self.ours.proxy_scores(starts, ends, self.ours.scored_plan(sampled.plan, current, target))
         idx = np.flatnonzero(from_ours)
         top = idx[np.argsort(-proxy[idx], kind="stable")[: self.n_candidates]]
         chosen = np.concatenate([top, np.flatnonzero(~from_ours)])

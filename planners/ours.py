@@ -48,6 +48,23 @@ side starts within ``a`` of a wall and whose direction ``n`` runs along it (``|n
 :data:`ALONG_WALL_COS`, ``t`` the wall's tangent) is run parallel to that wall with its side
 ``wall_clearance_m`` off it: the start is moved onto that line and the end given the same coordinate
 across the wall (:func:`planners.walls.along_walls`), before it is scored.
+
+The transport-gain proxy (beyond the paper, ``proxy="gain"``, off by default; issue 25): instead of
+``g(T, a)`` every candidate is scored by the transport cost its push-model move saves on the map::
+
+    G(T, a) = sum_i 1_P(X_S,i) sum_j T_ij (||t_edge|| - ||t_edge - d_i n_fw||),   d_i = L_a - s_i
+
+i.e. every unit of mass in the patch moved to ``X_S,i + d_i n_fw`` (the push model) while keeping the
+target ``X_T,j`` the map gave it. That assignment is still a feasible transport plan after the move,
+so ``W1(after) <= W1(before) - G(T, a)`` under the push model (up to the model's snapping of moved
+mass to cell centres): ``G`` is a lower bound on the W1 decrease, and the candidate of largest ``G``
+is the one whose guaranteed decrease is largest. Per edge the term is ``d`` while the move stays
+short of the target and along it, and falls at slope 1 past it (``g``'s overshoot weight
+``alpha_minus = 100`` makes any overshoot prohibitive, so ``g`` prefers sweeps that end before any
+of the material they collect would be carried past its target: on a blob to be split, short ones).
+With ``ot_mode="excess"`` the plan has no edge for material already in place (``min(h~_S, h~_T)``
+per cell); for this proxy it is added as zero-length edges (:meth:`OursPlanner.scored_plan`), so
+moving it by ``d`` costs ``d``.
 """
 
 from __future__ import annotations
@@ -62,11 +79,14 @@ from planners.ot import DEFAULT_SOLVER, TransportPlan, check_solver, transport_p
 from planners.push_model import grade_with_rest
 from planners.walls import along_walls
 
-__all__ = ["OursPlanner", "CandidateSet", "score_sweeps", "DENSE_SCORE_MAX_PAIRS", "CARRY_STEPS_MAX", "ALONG_WALL_COS"]
+__all__ = ["OursPlanner", "CandidateSet", "score_sweeps", "PROXIES", "DENSE_SCORE_MAX_PAIRS", "CARRY_STEPS_MAX", "ALONG_WALL_COS"]
 
 #: The wall rule (``along_walls_m``) turns a sweep that runs within ``arccos(0.8)`` = 37 deg of a
 #: wall's direction (tuned on gather from uniform, seeds 10-15: 0.9 and 0.7 were tried).
 ALONG_WALL_COS = 0.8
+
+#: ``planner.proxy``: the candidates' score, the paper's ``g(T, a)`` or the transport gain
+PROXIES = ("paper", "gain")
 
 #: The most extensions :meth:`OursPlanner.carry_through` tries beyond ``k = 0`` (spaced more widely
 #: than a cell when the workspace boundary lies further away).
@@ -80,15 +100,22 @@ DENSE_SCORE_MAX_PAIRS = 2_000_000
 
 
 def score_sweeps(starts_m: np.ndarray, ends_m: np.ndarray, width_m: float, src_xy_m: np.ndarray,
-                 tgt_xy_m: np.ndarray, mass: np.ndarray, alpha_plus: float, alpha_minus: float) -> np.ndarray:
+                 tgt_xy_m: np.ndarray, mass: np.ndarray, alpha_plus: float, alpha_minus: float,
+                 proxy: str = "paper") -> np.ndarray:
     """Proxy scores ``g(T, a)`` of ``C`` sweeps (``starts_m``, ``ends_m``: ``(C, 2)``) against the
     ``E`` transport edges (``src_xy_m``, ``tgt_xy_m``: ``(E, 2)``, ``mass``: ``(E,)``). Returns ``(C,)``.
 
     Up to ``DENSE_SCORE_MAX_PAIRS`` pairs ``C * E`` this is one ``C x E`` array; above, the candidates
     that share a start are scored against the edges whose source lies in their footprints' bounding
-    box (the others add 0), which gives the same scores up to the order of the floating-point sum."""
+    box (the others add 0), which gives the same scores up to the order of the floating-point sum.
+
+    ``proxy="gain"`` scores the transport gain :func:`_gain_dense` instead of ``g(T, a)`` (the alphas
+    unused)."""
+    if proxy not in PROXIES:
+        raise ValueError(f"planner.proxy must be one of {', '.join(PROXIES)}, got {proxy!r}")
+    dense = _score_dense if proxy == "paper" else _gain_dense
     if starts_m.shape[0] * src_xy_m.shape[0] <= DENSE_SCORE_MAX_PAIRS:
-        return _score_dense(starts_m, ends_m, width_m, src_xy_m, tgt_xy_m, mass, alpha_plus, alpha_minus)
+        return dense(starts_m, ends_m, width_m, src_xy_m, tgt_xy_m, mass, alpha_plus, alpha_minus)
     order = np.argsort(src_xy_m[:, 0], kind="stable")
     sx, sy = src_xy_m[order, 0], src_xy_m[order, 1]
     pad = width_m / 2 + 1e-6
@@ -106,7 +133,7 @@ def score_sweeps(starts_m: np.ndarray, ends_m: np.ndarray, width_m: float, src_x
         ys = sy[first:last]
         idx = order[first:last][(ys >= glo[1]) & (ys <= ghi[1])]
         if idx.size:
-            scores[members] = _score_dense(starts_m[members], ends_m[members], width_m, src_xy_m[idx],
+            scores[members] = dense(starts_m[members], ends_m[members], width_m, src_xy_m[idx],
                                            tgt_xy_m[idx], mass[idx], alpha_plus, alpha_minus)
     return scores
 
@@ -128,6 +155,41 @@ def _score_dense(starts_m, ends_m, width_m, src_xy_m, tgt_xy_m, mass, alpha_plus
     err = proj - (length[:, None] - s)                                 # n_fw . t_error
     r = alpha_plus * np.maximum(proj, 0.0) + alpha_minus * np.minimum(err, 0.0)
     return np.einsum("ce,e->c", inside * r, mass)
+
+
+def _gain_dense(starts_m, ends_m, width_m, src_xy_m, tgt_xy_m, mass, alpha_plus=None, alpha_minus=0.0) -> np.ndarray:
+    """The transport gain of ``C`` sweeps against ``E`` edges (``proxy="gain"``), one ``C x E`` array::
+
+        G(T, a) = sum_i 1_P(X_S,i) sum_j T_ij [||t_edge|| - ||t_edge - d_i n_fw||
+                                               + lambda min(n_fw . t_edge - d_i, 0)],  d_i = L_a - s_i
+
+    the transport cost the push model's move of each source in the patch (to ``X_S,i + d_i n_fw``)
+    saves if every moved unit keeps its target ``X_T,j``. Since that plan stays feasible after the
+    move, ``W1(after) <= W1(before) - G``: ``G`` is a lower bound on the W1 decrease under the push
+    model (up to the model putting moved material on cell centres, at most half a cell's diagonal
+    per unit of mass moved). An edge carried past its target loses at slope 1 (not ``alpha_minus``), one pushed
+    against its direction loses what it is moved. ``lambda`` (``alpha_minus`` here: ``gain_overshoot``,
+    default 0) charges the push past the target along ``n_fw`` (``g``'s overshoot term) once more
+    at that weight."""
+    vec = ends_m - starts_m
+    length = np.linalg.norm(vec, axis=1)
+    n = vec / np.maximum(length, 1e-12)[:, None]
+    perp = np.stack([-n[:, 1], n[:, 0]], axis=1)
+    rel_x = src_xy_m[None, :, 0] - starts_m[:, None, 0]
+    rel_y = src_xy_m[None, :, 1] - starts_m[:, None, 1]
+    s = rel_x * n[:, None, 0] + rel_y * n[:, None, 1]
+    lat = rel_x * perp[:, None, 0] + rel_y * perp[:, None, 1]
+    eps = 1e-9
+    inside = (s >= -eps) & (s <= length[:, None] + eps) & (np.abs(lat) <= width_m / 2 + eps)
+    d = np.maximum(length[:, None] - s, 0.0)                          # how far the push moves X_S,i
+    edge = tgt_xy_m - src_xy_m
+    ex = edge[None, :, 0] - d * n[:, None, 0]
+    ey = edge[None, :, 1] - d * n[:, None, 1]
+    gain = np.linalg.norm(edge, axis=1)[None, :] - np.hypot(ex, ey)
+    if alpha_minus:
+        proj = n[:, None, 0] * edge[None, :, 0] + n[:, None, 1] * edge[None, :, 1]
+        gain = gain + alpha_minus * np.minimum(proj - d, 0.0)
+    return np.einsum("ce,e->c", inside * gain, mass)
 
 
 def _ray_length_m(x0: np.ndarray, u: np.ndarray, workspace_m) -> float:
@@ -194,12 +256,20 @@ class OursPlanner(Planner):
             the sweeps grade (``+task=level``).
         wall_clearance_m: how far the tool keeps the blade's side off a wall (m), where the wall rule
             puts it: ``backend.spatula.wall_clearance_m`` of the simulator (2 mm).
+        proxy: the candidates' score (:data:`PROXIES`): ``"paper"`` (default), ``g(T, a)``; ``"gain"``,
+            the transport gain ``G(T, a)`` (module docstring).
+        gain_overlap: with ``proxy="gain"``, score by ``G`` only while less than this share of the
+            material is in place (``sum_i min(h~_S,i, h~_T,i)``), by ``g`` after (:meth:`choose_proxy`);
+            ``1``: always ``G``.
+        gain_overshoot: ``lambda`` of ``G``: the extra weight of a push past the target along the sweep
+            (0: ``G`` alone, slope 1 past the target).
     """
 
     name = "ours"
     solver_keys = (("solver",),)
     #: the wall rule came later (issue 25): a stored run without it ran with it off
-    added_settings = ((("along_walls_m",), 0.0), (("wall_clearance_m",), 0.002))
+    added_settings = ((("along_walls_m",), 0.0), (("wall_clearance_m",), 0.002), (("proxy",), "paper"),
+                      (("gain_overshoot",), 0.0), (("gain_overlap",), 1.0))
     #: the settings that act only while the sweeps grade (``+task=level``): on a shaping task they
     #: cannot change the result (:meth:`result_irrelevant_keys`)
     GRADING_ONLY = ("alpha_minus_grade", "carry_through", "carry_margin_m")
@@ -210,8 +280,18 @@ class OursPlanner(Planner):
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = DEFAULT_SOLVER,
                  ot_mode: str = "full", back_offsets_m=(0.0,), alpha_minus_grade: float = 1.0,
                  carry_through: bool = True, carry_margin_m: float = 0.02, along_walls_m: float = 0.0,
-                 wall_clearance_m: float = 0.002, **kw):
+                 wall_clearance_m: float = 0.002, proxy: str = "paper",
+                 gain_overlap: float = 1.0, gain_overshoot: float = 0.0, **kw):
         super().__init__(**kw)
+        if proxy not in PROXIES:
+            raise ValueError(f"planner.proxy must be one of {', '.join(PROXIES)}, got {proxy!r}")
+        self.proxy = self.active_proxy = proxy
+        if isinstance(gain_overlap, bool) or not isinstance(gain_overlap, (int, float)) or not 0 < gain_overlap <= 1:
+            raise ValueError(f"planner.gain_overlap must be in (0, 1], got {gain_overlap!r}")
+        self.gain_overlap = float(gain_overlap)
+        if isinstance(gain_overshoot, bool) or not isinstance(gain_overshoot, (int, float)) or not gain_overshoot >= 0:
+            raise ValueError(f"planner.gain_overshoot must be a non-negative weight, got {gain_overshoot!r}")
+        self.gain_overshoot = float(gain_overshoot)
         for key, value in (("along_walls_m", along_walls_m), ("wall_clearance_m", wall_clearance_m)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"planner.{key} must be a non-negative distance in metres, got {value!r}")
@@ -275,7 +355,32 @@ class OursPlanner(Planner):
         src, tgt, mass = plan.src_xy_m, plan.tgt_xy_m, plan.mass
         if edges is not None:
             src, tgt, mass = src[edges], tgt[edges], mass[edges]
-        return score_sweeps(starts_m, ends_m, self.width_m, src, tgt, mass, self.alpha_plus, self.overshoot_weight)
+        minus = self.gain_overshoot if self.active_proxy == "gain" else self.overshoot_weight
+        return score_sweeps(starts_m, ends_m, self.width_m, src, tgt, mass, self.alpha_plus, minus, self.active_proxy)
+
+    def choose_proxy(self, current: HeightMap, target: HeightMap) -> str:
+        """The proxy this step scores with (:attr:`active_proxy`): ``proxy``, except that ``"gain"``
+        gives way to ``"paper"`` once the overlap ``sum_i min(h~_S,i, h~_T,i)`` of the current and
+        target maps (the share of the material already in place) reaches ``gain_overlap``."""
+        self.active_proxy = self.proxy
+        if self.proxy == "gain" and self.gain_overlap < 1.0:
+            if float(np.minimum(current.normalised(), target.normalised()).sum()) >= self.gain_overlap:
+                self.active_proxy = "paper"
+        return self.active_proxy
+
+    def scored_plan(self, plan: TransportPlan, current: HeightMap, target: HeightMap) -> TransportPlan:
+        """The edges the candidates are scored against: ``plan``, and with ``proxy="gain"`` on an
+        ``ot_mode="excess"`` plan also a zero-length edge of mass ``min(h~_S,i, h~_T,i)`` in every cell
+        (the material already in place, which the excess map leaves out: the gain charges moving it
+        by ``d`` as ``d``)."""
+        if self.active_proxy != "gain" or self.ot_mode != "excess":
+            return plan
+        stay = np.minimum(current.normalised(), target.normalised()).ravel()
+        cells = np.flatnonzero(stay > 0)
+        xy = current.centres_m()[cells]
+        return TransportPlan(np.concatenate([plan.src, cells]), np.concatenate([plan.tgt, cells]),
+                             np.concatenate([plan.mass, stay[cells]]), np.concatenate([plan.src_xy_m, xy]),
+                             np.concatenate([plan.tgt_xy_m, xy]), plan.cost_m, plan.solver)
 
     def candidate_set(self, current: HeightMap, target: HeightMap, rng: np.random.Generator,
                       score: bool = True) -> CandidateSet:
@@ -290,6 +395,7 @@ class OursPlanner(Planner):
         ``delta_min``, :class:`~planners.base.NoReachableSweep` when no scored sweep lies in the
         workspace."""
         plan = transport_plan(current, target, solver=self.solver, mode=self.ot_mode)
+        self.choose_proxy(current, target)
         delta_min = current.resolution_m if self.delta_min_m is None else self.delta_min_m
         starts, ends = self.candidates(plan, delta_min, rng, self.workspace_for(current))
         if not score:
@@ -305,8 +411,9 @@ class OursPlanner(Planner):
         pad = self.width_m / 2 + 1e-6
         lo = np.minimum(starts.min(axis=0), ends.min(axis=0)) - pad
         hi = np.maximum(starts.max(axis=0), ends.max(axis=0)) + pad
-        near = np.all((plan.src_xy_m >= lo) & (plan.src_xy_m <= hi), axis=1)
-        return CandidateSet(starts, ends, plan, delta_min, self.proxy_scores(starts, ends, plan, near))
+        scored = self.scored_plan(plan, current, target)
+        near = np.all((scored.src_xy_m >= lo) & (scored.src_xy_m <= hi), axis=1)
+        return CandidateSet(starts, ends, plan, delta_min, self.proxy_scores(starts, ends, scored, near))
 
     def candidates(self, plan, delta_min: float, rng: np.random.Generator,
                    workspace_m=None) -> tuple[np.ndarray, np.ndarray]:

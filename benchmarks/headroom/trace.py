@@ -45,6 +45,7 @@ class Trace(EpisodeCallback):
     def on_start(self, ep, initial, target):
         self.f = open(self.path, "w", encoding="utf-8")
         self.prev = shares(initial.heights_m)
+        self.target = target.normalised()
 
     def on_step(self, ep, step, sweep, current, row, info):
         now = shares(current.heights_m)
@@ -52,6 +53,7 @@ class Trace(EpisodeCallback):
                                  "end_m": [float(v) for v in sweep.end_m], "emd_mm": row["emd_mm"],
                                  "ring_before": self.prev[0], "ring_after": now[0],
                                  "stray_before": self.prev[1], "stray_after": now[1],
+                                 "overlap_after": float(np.minimum(current.normalised(), self.target).sum()),
                                  "meta": {k: v for k, v in sweep.meta.items() if isinstance(v, (int, float, str))}})
                      + "\n")
         self.f.flush()

@@ -21,3 +21,6 @@ back_offsets_m: [0.0, 0.04, 0.08, 0.16, 0.32]  # also start this far back along 
 along_walls_m: 0.03    # a sweep whose blade side starts this close to a wall and runs within 37 deg of it runs
                        # parallel to it, side at wall_clearance_m (no wedge to spill into; 0: off, the paper)
 wall_clearance_m: 0.002  # the tool's clearance beside a wall, m (the simulator's backend.spatula.wall_clearance_m)
+proxy: paper           # the candidates' score: paper (g(T, a)) | gain (transport cost the push model saves)
+gain_overshoot: 0.0    # ... lambda: a push past the target along the sweep costs 1 + lambda per metre (0: 1)
+gain_overlap: 1.0      # ... gain only while less than this share of the material is in place, then paper (1: always)

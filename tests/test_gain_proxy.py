@@ -133,3 +133,29 @@ def test_bad_proxy_is_refused():
     with pytest.raises(ValueError, match="planner.proxy"):
         score_sweeps(np.zeros((1, 2)), np.ones((1, 2)), 0.07, np.zeros((1, 2)), np.ones((1, 2)), np.ones(1), 1, 1,
                      "nope")
+
+
+def test_gain_hands_over_to_the_paper_proxy_once_enough_is_in_place(sep2):
+    """gain_overlap: G while less than that share of the material is in place, g from then on (read
+    off the maps each step, no state)."""
+    blob_, tgt = sep2
+    cur = HeightMap(0.5 * blob_.heights_m + 0.5 * tgt.heights_m, tgt.grid)   # half of it in place
+    overlap = float(np.minimum(cur.normalised(), tgt.normalised()).sum())
+    assert 0.4 < overlap < 0.9
+    kw = dict(ot_mode="excess", solver="pot", back_offsets_m=(0.0, 0.08), workspace_m=cur.grid.extent_m)
+    early = OursPlanner(proxy="gain", gain_overlap=min(overlap + 0.1, 1.0), **kw)
+    late = OursPlanner(proxy="gain", gain_overlap=overlap, **kw)
+    paper = OursPlanner(**kw)
+    gain = OursPlanner(proxy="gain", **kw)
+    assert early.choose_proxy(cur, tgt) == "gain" and late.choose_proxy(cur, tgt) == "paper"
+    for planner, same_as in ((early, gain), (late, paper)):
+        a = planner.candidate_set(cur, tgt, np.random.default_rng(3))
+        b = same_as.candidate_set(cur, tgt, np.random.default_rng(3))
+        np.testing.assert_array_equal(a.scores, b.scores)
+    assert early.choose_proxy(tgt, tgt) == "paper"      # everything in place
+    assert paper.choose_proxy(cur, tgt) == "paper"
+    for bad in (0.0, 1.5, True, "0.5"):
+        with pytest.raises(ValueError, match="planner.gain_overlap"):
+            OursPlanner(proxy="gain", gain_overlap=bad)
+    with pytest.raises(ValueError, match="planner.gain_overshoot"):
+        OursPlanner(proxy="gain", gain_overshoot=-1.0)

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# The held-out rows of the transport-gain proxy (planner.proxy=gain, switching to the paper's proxy once
+# GAIN_OVERLAP of the material is in place): the record's seeds 0-9 and targets, sand, the paper's
+# budgets, at the current simulator defaults, as resumable Hydra multiruns (run it again to finish what
+# is missing; PYTHON=.venv/bin/python picks the interpreter). Then:
+#   python benchmarks/headroom/make_record.py OUT
+set -euo pipefail
+OUT=${1:-outputs/headroom/eval_gain}
+G="planner.proxy=gain planner.gain_overlap=${GAIN_OVERLAP:-0.55}"
+export SANDSIM_TAICHI_THREADS=1
+run() {  # name, seeds, then the overrides
+  local name=$1 seeds=$2; shift 2
+  "${PYTHON:-python}" -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 "$@" "seed=$seeds" backend=sim \
+    progress=false rerun.enabled=false hydra.sweep.dir="$OUT/$name"
+}
+# the marks: sep2 from blob1 and sep4 from uniform; gather from uniform not hurt
+run gain_sep2_blob1 'range(10)' +experiment=table2 task=sep2 init=blob1 planner=ours $G
+run gain_sep4_uniform 'range(10)' +experiment=table2 task=sep4 init=uniform planner=ours $G
+run gain_gather_uniform 'range(10)' +experiment=table1 init=uniform planner=ours $G
+# the rows today's default lost (Table II's 3 seeds; wood chips' 5)
+run gain_sep2_blob2_table2 'range(3)' +experiment=table2 task=sep2 init=blob2 planner=ours $G
+run gain_sep4_blob1_table2 'range(3)' +experiment=table2 task=sep4 init=blob1 planner=ours $G
+"${PYTHON:-python}" -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 +experiment=la_materials \
+  +la_task=sep2_blob1 material=wood_chips planner=ours $G 'seed=range(5)' backend=sim progress=false \
+  rerun.enabled=false hydra.sweep.dir="$OUT/gain_materials_sep2_wood_chips"

@@ -79,7 +79,8 @@ from planners.ot import DEFAULT_SOLVER, TransportPlan, check_solver, transport_p
 from planners.push_model import grade_with_rest
 from planners.walls import along_walls
 
-__all__ = ["OursPlanner", "CandidateSet", "score_sweeps", "PROXIES", "DENSE_SCORE_MAX_PAIRS", "CARRY_STEPS_MAX", "ALONG_WALL_COS"]
+__all__ = ["OursPlanner", "CandidateSet", "score_sweeps", "PROXIES", "DENSE_SCORE_MAX_PAIRS", "CARRY_STEPS_MAX",
+           "ALONG_WALL_COS"]
 
 #: The wall rule (``along_walls_m``) turns a sweep that runs within ``arccos(0.8)`` = 37 deg of a
 #: wall's direction (tuned on gather from uniform, seeds 10-15: 0.9 and 0.7 were tried).
@@ -134,7 +135,7 @@ def score_sweeps(starts_m: np.ndarray, ends_m: np.ndarray, width_m: float, src_x
         idx = order[first:last][(ys >= glo[1]) & (ys <= ghi[1])]
         if idx.size:
             scores[members] = dense(starts_m[members], ends_m[members], width_m, src_xy_m[idx],
-                                           tgt_xy_m[idx], mass[idx], alpha_plus, alpha_minus)
+                                    tgt_xy_m[idx], mass[idx], alpha_plus, alpha_minus)
     return scores
 
 
@@ -167,10 +168,10 @@ def _gain_dense(starts_m, ends_m, width_m, src_xy_m, tgt_xy_m, mass, alpha_plus=
     saves if every moved unit keeps its target ``X_T,j``. Since that plan stays feasible after the
     move, ``W1(after) <= W1(before) - G``: ``G`` is a lower bound on the W1 decrease under the push
     model (up to the model putting moved material on cell centres, at most half a cell's diagonal
-    per unit of mass moved). An edge carried past its target loses at slope 1 (not ``alpha_minus``), one pushed
-    against its direction loses what it is moved. ``lambda`` (``alpha_minus`` here: ``gain_overshoot``,
-    default 0) charges the push past the target along ``n_fw`` (``g``'s overshoot term) once more
-    at that weight."""
+    per unit of mass moved). An edge carried past its target loses at slope 1 (not ``alpha_minus``),
+    one pushed against its direction loses what it is moved. ``lambda`` (``alpha_minus`` here:
+    ``gain_overshoot``, default 0) charges the push past the target along ``n_fw`` (``g``'s overshoot
+    term) once more at that weight."""
     vec = ends_m - starts_m
     length = np.linalg.norm(vec, axis=1)
     n = vec / np.maximum(length, 1e-12)[:, None]
@@ -260,7 +261,7 @@ class OursPlanner(Planner):
             the transport gain ``G(T, a)`` (module docstring).
         gain_overlap: with ``proxy="gain"``, score by ``G`` only while less than this share of the
             material is in place (``sum_i min(h~_S,i, h~_T,i)``), by ``g`` after (:meth:`choose_proxy`);
-            ``1``: always ``G``.
+            ``1``: always ``G``. The gain is off while the sweeps grade (``+task=level``).
         gain_overshoot: ``lambda`` of ``G``: the extra weight of a push past the target along the sweep
             (0: ``G`` alone, slope 1 past the target).
     """
@@ -273,8 +274,9 @@ class OursPlanner(Planner):
     #: the settings that act only while the sweeps grade (``+task=level``): on a shaping task they
     #: cannot change the result (:meth:`result_irrelevant_keys`)
     GRADING_ONLY = ("alpha_minus_grade", "carry_through", "carry_margin_m")
-    #: the settings that act only on a shaping task: the wall rule is off while the sweeps grade
-    SHAPING_ONLY = ("along_walls_m", "wall_clearance_m")
+    #: the settings that act only on a shaping task: the wall rule and the gain proxy are off while the
+    #: sweeps grade
+    SHAPING_ONLY = ("along_walls_m", "wall_clearance_m", "proxy", "gain_overshoot", "gain_overlap")
 
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = DEFAULT_SOLVER,
@@ -289,7 +291,8 @@ class OursPlanner(Planner):
         if isinstance(gain_overlap, bool) or not isinstance(gain_overlap, (int, float)) or not 0 < gain_overlap <= 1:
             raise ValueError(f"planner.gain_overlap must be in (0, 1], got {gain_overlap!r}")
         self.gain_overlap = float(gain_overlap)
-        if isinstance(gain_overshoot, bool) or not isinstance(gain_overshoot, (int, float)) or not gain_overshoot >= 0:
+        if isinstance(gain_overshoot, bool) or not isinstance(gain_overshoot, (int, float)) or \
+                not gain_overshoot >= 0:
             raise ValueError(f"planner.gain_overshoot must be a non-negative weight, got {gain_overshoot!r}")
         self.gain_overshoot = float(gain_overshoot)
         for key, value in (("along_walls_m", along_walls_m), ("wall_clearance_m", wall_clearance_m)):
@@ -361,9 +364,11 @@ class OursPlanner(Planner):
     def choose_proxy(self, current: HeightMap, target: HeightMap) -> str:
         """The proxy this step scores with (:attr:`active_proxy`): ``proxy``, except that ``"gain"``
         gives way to ``"paper"`` once the overlap ``sum_i min(h~_S,i, h~_T,i)`` of the current and
-        target maps (the share of the material already in place) reaches ``gain_overlap``."""
-        self.active_proxy = self.proxy
-        if self.proxy == "gain" and self.gain_overlap < 1.0:
+        target maps (the share of the material already in place) reaches ``gain_overlap``, and to it
+        while the sweeps grade (``+task=level``: the gain is the plain push model's, not the grading
+        one's)."""
+        self.active_proxy = "paper" if self.grading else self.proxy
+        if self.active_proxy == "gain" and self.gain_overlap < 1.0:
             if float(np.minimum(current.normalised(), target.normalised()).sum()) >= self.gain_overlap:
                 self.active_proxy = "paper"
         return self.active_proxy

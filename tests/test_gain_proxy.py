@@ -153,6 +153,8 @@ def test_gain_hands_over_to_the_paper_proxy_once_enough_is_in_place(sep2):
         b = same_as.candidate_set(cur, tgt, np.random.default_rng(3))
         np.testing.assert_array_equal(a.scores, b.scores)
     assert early.choose_proxy(tgt, tgt) == "paper"      # everything in place
+    early.set_task(True, lambda sweep, target: 0.004)
+    assert early.choose_proxy(cur, tgt) == "paper"      # grading: the gain is the shaping push model's
     assert paper.choose_proxy(cur, tgt) == "paper"
     for bad in (0.0, 1.5, True, "0.5"):
         with pytest.raises(ValueError, match="planner.gain_overlap"):

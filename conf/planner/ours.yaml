@@ -2,7 +2,9 @@
 # L and delta_refine (Sec. IV-C), plus four measured extensions (benchmarks/RESULTS.md, "Planners"):
 # candidates also start further back along each sampled edge, sweeps are at least 3 cm long, the
 # transport map is solved between the excess and lack maps (same W1), and sweeps beside a wall run
-# parallel to it (benchmarks/headroom/). planner=ours_paper is the paper verbatim.
+# parallel to it (benchmarks/headroom/). planner=ours_paper is the paper verbatim. Opt-in, not the default:
+# proxy=gain gain_overlap=0.65 (the transport-gain proxy for the early sweeps; benchmarks/headroom/README.md,
+# session h25: better on separation from one or two blobs, worse from four).
 _target_: planners.OursPlanner
 name: ours
 alpha_plus: 1.0        # weight of forward agreement max(n_fw . t_edge, 0)

@@ -191,6 +191,7 @@ def test_a_repeated_problem_is_solved_once_and_its_plan_is_a_fresh_copy(grid, mo
     real = ot_mod._solve_pot
     monkeypatch.setattr(ot_mod, "_solve_pot", lambda *args: solves.append(1) or real(*args))
     monkeypatch.setattr(ot_mod, "_plan_memo", [])
+    monkeypatch.setattr(ot_mod, "PLAN_MEMO_SIZE", 2)   # the default (a benchmark's main switches it off)
     first = transport_plan(a, b, solver="pot", mode="excess")
     first_mass = first.mass.copy()
     first.mass[:] = -1.0  # a caller's changes do not reach the kept plan

@@ -6,7 +6,7 @@
 #   python benchmarks/headroom/make_record.py OUT
 set -euo pipefail
 OUT=${1:-outputs/headroom/eval_gain}
-G="planner.proxy=gain planner.gain_overlap=${GAIN_OVERLAP:-0.55}"
+G="planner.proxy=gain planner.gain_overlap=${GAIN_OVERLAP:-0.65}"
 export SANDSIM_TAICHI_THREADS=1
 run() {  # name, seeds, then the overrides
   local name=$1 seeds=$2; shift 2
@@ -23,3 +23,14 @@ run gain_sep4_blob1_table2 'range(3)' +experiment=table2 task=sep4 init=blob1 pl
 "${PYTHON:-python}" -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 +experiment=la_materials \
   +la_task=sep2_blob1 material=wood_chips planner=ours $G 'seed=range(5)' backend=sim progress=false \
   rerun.enabled=false hydra.sweep.dir="$OUT/gain_materials_sep2_wood_chips"
+# the rest of the rows (2026-12-22, after the above): Table I's other inits, the six letters, and
+# gravel, grit and wood chips on both tasks (la_materials, 5 seeds), only with --rest
+if [ "${2:-}" = "--rest" ]; then
+  for init in blob1 blob2 blob4 gaussian; do
+    run "gain_gather_$init" 'range(10)' +experiment=table1 init=$init planner=ours $G
+  done
+  "${PYTHON:-python}" -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 +experiment=letters planner=ours $G \
+    backend=sim progress=false rerun.enabled=false hydra.sweep.dir="$OUT/gain_letters"
+  "${PYTHON:-python}" -m sandsim -m hydra/launcher=joblib hydra.launcher.n_jobs=2 +experiment=la_materials planner=ours $G \
+    backend=sim progress=false rerun.enabled=false hydra.sweep.dir="$OUT/gain_materials"
+fi

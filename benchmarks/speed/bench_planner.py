@@ -52,8 +52,6 @@ from planners import Grid, HeightMap, OursPlanner  # noqa: E402
 import planners.ot  # noqa: E402
 from planners.ot import _cost_matrix  # noqa: E402
 
-planners.ot.PLAN_MEMO_SIZE = 0  # every repeat solves: no plan kept from the run before
-
 
 def maps(n_cells: int, seed: int = 0):
     """The two benchmark pairs on an ``n_cells x n_cells`` grid over the 0.5 m workspace."""
@@ -202,6 +200,7 @@ def solver_table(sizes, repeats: int, pot_max_cells: int, extra: dict) -> None:
 
 
 def main(argv=None) -> int:
+    planners.ot.PLAN_MEMO_SIZE = 0  # every repeat solves: no plan kept from the run before
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--table", choices=("solvers", "ours"), default="solvers")
     ap.add_argument("--repeats", type=int, default=None, help="solvers: 3, ours: 15")

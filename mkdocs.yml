@@ -90,6 +90,8 @@ nav:
       - "Record: planner headroom": benchmarks/headroom/README.md
       - "Headroom: held-out table": benchmarks/headroom/eval.md
       - "Headroom: tuning runs": benchmarks/headroom/tuning.md
+      - "Headroom: the gain proxy, held out": benchmarks/headroom/h25_eval.md
+      - "Headroom: the gain proxy, tuning": benchmarks/headroom/h25_tuning.md
   - API reference:
       - planners: api/planners.md
       - sandsim.envs: api/envs.md

@@ -169,6 +169,15 @@ class LookaheadPlanner(Planner):
         return (("ours", "name"), *(("ours", *k) for k in OursPlanner.result_irrelevant_keys(grading)))
 
     @classmethod
+    def resolved_config(cls, node: dict, n_cells: int | None) -> dict:
+        """:meth:`Planner.resolved_config`, its OURS's node as OURS resolves it
+        (:meth:`OursPlanner.without_inert`)."""
+        node = super().resolved_config(node, n_cells)
+        if isinstance(node.get("ours"), dict):
+            OursPlanner.without_inert(node["ours"])
+        return node
+
+    @classmethod
     def current_layout(cls, node: dict) -> dict:
         """A node of the layout before ``planner.ours`` (OURS's settings flat in LOOKAHEAD's node,
         :data:`FLAT_OURS_KEYS`) with them under ``ours``, the OURS that layout built; so such a stored

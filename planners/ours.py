@@ -277,6 +277,8 @@ class OursPlanner(Planner):
     #: the settings that act only on a shaping task: the wall rule and the gain proxy are off while the
     #: sweeps grade
     SHAPING_ONLY = ("along_walls_m", "wall_clearance_m", "proxy", "gain_overshoot", "gain_overlap")
+    #: the settings that act only with ``proxy="gain"``
+    GAIN_ONLY = ("gain_overshoot", "gain_overlap")
 
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = DEFAULT_SOLVER,
@@ -344,6 +346,21 @@ class OursPlanner(Planner):
         """The grading-only settings (:attr:`GRADING_ONLY`) on a task that does not grade, the
         shaping-only ones (:attr:`SHAPING_ONLY`) on one that does."""
         return tuple((k,) for k in (cls.SHAPING_ONLY if grading else cls.GRADING_ONLY))
+
+    @classmethod
+    def resolved_config(cls, node: dict, n_cells: int | None) -> dict:
+        """:meth:`Planner.resolved_config`, without the gain proxy's settings (:attr:`GAIN_ONLY`) under
+        the paper's proxy, where they cannot act (:meth:`without_inert`)."""
+        return cls.without_inert(super().resolved_config(node, n_cells))
+
+    @classmethod
+    def without_inert(cls, node: dict) -> dict:
+        """``node`` (an OURS config node, changed in place) without :attr:`GAIN_ONLY` when its ``proxy``
+        is ``paper``."""
+        if node.get("proxy", "paper") == "paper":
+            for key in cls.GAIN_ONLY:
+                node.pop(key, None)
+        return node
 
     @property
     def overshoot_weight(self) -> float:

@@ -161,3 +161,17 @@ def test_gain_hands_over_to_the_paper_proxy_once_enough_is_in_place(sep2):
             OursPlanner(proxy="gain", gain_overlap=bad)
     with pytest.raises(ValueError, match="planner.gain_overshoot"):
         OursPlanner(proxy="gain", gain_overshoot=-1.0)
+
+
+def test_the_gain_settings_cannot_distinguish_runs_under_the_papers_proxy():
+    from sandsim.experiment.config_compare import comparable_config
+
+    def run(**ours):
+        return {"planner": {"_target_": "planners.OursPlanner", "name": "ours", **ours}}
+
+    assert comparable_config(run(proxy="paper", gain_overlap=0.65)) == comparable_config(run(proxy="paper"))
+    assert comparable_config(run(proxy="gain", gain_overlap=0.65)) != comparable_config(run(proxy="gain"))
+    assert comparable_config(run(proxy="gain")) != comparable_config(run(proxy="paper"))
+    la = {"planner": {"_target_": "planners.LookaheadPlanner", "name": "lookahead",
+                      "ours": {"_target_": "planners.OursPlanner", "proxy": "paper", "gain_overlap": 0.65}}}
+    assert comparable_config(la)["planner"]["ours"].get("gain_overlap") is None

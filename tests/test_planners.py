@@ -51,7 +51,8 @@ def test_ours_yaml_has_the_paper_defaults():
     assert paper.back_offsets_m == (0.0,) and paper.ot_mode == "full" and paper.delta_min_m is None
     ours = from_yaml("ours")  # the shipped extensions, measured in benchmarks/RESULTS.md
     assert 0.0 in ours.back_offsets_m and ours.ot_mode == "excess" and ours.delta_min_m == 0.03
-    assert paper.proxy == ours.proxy == "paper"      # the transport gain is opt-in (benchmarks/headroom)
+    assert paper.proxy == "paper"
+    assert (ours.proxy, ours.gain_overlap) == ("gain", 0.65)   # the held-out setting (benchmarks/headroom)
 
 
 @pytest.mark.parametrize("name", NAMES)

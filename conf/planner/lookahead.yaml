@@ -11,6 +11,7 @@ _target_: planners.LookaheadPlanner
 name: lookahead
 ours:                     # as planner=ours, except:
   carry_through: false    # LOOKAHEAD's grading sweeps end where its chosen candidate ends (its behaviour since it exists)
+  proxy: paper            # its candidates ranked by the paper's g(T, a), as since it exists (the gain is not measured with it)
 n_candidates: 40          # OURS candidates kept, highest proxy score first
 n_excess_candidates: 10   # start ~ excess map, end ~ lack map (each also backed off)
 horizon: 1                # 1: greedy on the predicted EMD; 2: two-step receding horizon

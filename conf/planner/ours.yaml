@@ -2,9 +2,10 @@
 # L and delta_refine (Sec. IV-C), plus four measured extensions (benchmarks/RESULTS.md, "Planners"):
 # candidates also start further back along each sampled edge, sweeps are at least 3 cm long, the
 # transport map is solved between the excess and lack maps (same W1), and sweeps beside a wall run
-# parallel to it (benchmarks/headroom/). planner=ours_paper is the paper verbatim. Opt-in, not the default:
-# proxy=gain gain_overlap=0.65 (the transport-gain proxy for the early sweeps; benchmarks/headroom/README.md,
-# session h25: better on separation from one or two blobs, worse from four).
+# parallel to it, and the early sweeps are scored by the transport they save (proxy=gain, until 65 % of
+# the material is in place; benchmarks/headroom/README.md: held out, lower than the paper's score on
+# separation from one or two blobs and on Table I, worse from four blobs and on the letters).
+# planner=ours_paper is the paper verbatim; proxy=paper restores the paper's score throughout.
 _target_: planners.OursPlanner
 name: ours
 alpha_plus: 1.0        # weight of forward agreement max(n_fw . t_edge, 0)
@@ -23,6 +24,6 @@ back_offsets_m: [0.0, 0.04, 0.08, 0.16, 0.32]  # also start this far back along 
 along_walls_m: 0.03    # a sweep whose blade side starts this close to a wall and runs within 37 deg of it runs
                        # parallel to it, side at wall_clearance_m (no wedge to spill into; 0: off, the paper)
 wall_clearance_m: 0.002  # the tool's clearance beside a wall, m (the simulator's backend.spatula.wall_clearance_m)
-proxy: paper           # the candidates' score: paper (g(T, a)) | gain (transport cost the push model saves)
+proxy: gain            # the candidates' score: paper (g(T, a)) | gain (transport cost the push model saves)
 gain_overshoot: 0.0    # ... lambda: a push past the target along the sweep costs 1 + lambda per metre (0: 1)
-gain_overlap: 1.0      # ... gain only while less than this share of the material is in place, then paper (1: always)
+gain_overlap: 0.65     # ... gain only while less than this share of the material is in place, then paper (1: always)

@@ -54,7 +54,6 @@ from __future__ import annotations
 import os
 import re
 import sys
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -64,6 +63,7 @@ from gymnasium.error import ResetNeeded
 from omegaconf import DictConfig, OmegaConf
 
 from planners.base import Planner
+from sandsim.experiment.cli_checks import CONF_DIR
 from sandsim.experiment.episode import ConfigError, Episode, available, build, episode_rngs, measure, start_episode
 from sandsim.world import WorldError
 from tabletop.heightmap import Grid, HeightMap, Sweep
@@ -72,7 +72,6 @@ __all__ = ["ENV_ID", "ShapingEnv", "PlannerPolicy", "PlannedAction", "compose_co
            "REWARDS", "ENV_BACKENDS"]
 
 ENV_ID = "sandsim/Shaping-v0"
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 
 #: reward options: the EMD decrease per step (mm) or the negative EMD after the step (mm)
 REWARDS = ("emd_decrease", "negative_emd")

@@ -31,11 +31,12 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from planners.base import Planner, PlannerError, TargetReached
 from planners.heightmap import Grid, HeightMap, Sweep
 from planners.metrics import DEFAULT_GRADE_TOLERANCE_M, DEFAULT_IOU_THRESHOLD_M, emd_mm, grade_errors, iou
-from sandsim.tasks.inits import InitialDistribution
-from tabletop.io import CsvAppender, atomic_save_npz, atomic_write_json
+from sandsim.experiment.cli_checks import CONF_DIR
 from sandsim.experiment.limits import check_grid_size, check_memory
 from sandsim.tasks import Task
+from sandsim.tasks.inits import InitialDistribution
 from sandsim.world import World, WorldError
+from tabletop.io import CsvAppender, atomic_save_npz, atomic_write_json
 
 __all__ = ["Episode", "EpisodeCallback", "build", "check_config", "run", "ConfigError", "METRICS_HEADER",
            "episode_rngs", "start_episode", "measure"]
@@ -450,8 +451,7 @@ def no_task_message() -> str:
 
 def available(group: str) -> list[str]:
     """Option names of a config group (the YAML files under conf/<group>/)."""
-    root = Path(__file__).resolve().parents[2] / "conf" / group
-    return sorted(p.stem for p in root.glob("*.yaml"))
+    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
 
 
 def measure(current: HeightMap, target: HeightMap, threshold: float) -> tuple[float, float]:

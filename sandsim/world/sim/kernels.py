@@ -451,7 +451,7 @@ def friction(x: V3A, p: V3A, q: V3A, cnt: IA, nb: IA2, nnb: IA, wsh: FA2, lam: F
 def _deep_overlap_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt: ti.template(), nb: ti.template(),
                        nnb: ti.template(), wsh: ti.template(), lams: ti.template(), mark: ti.template(),
                        act: ti.template(), na: ti.i32, prm: ti.template(), sleep_steps: ti.i32, ser: ti.template(),
-                       k_pass: ti.template()):
+                       k_pass: ti.i32):
     """After friction, remove only the part of an overlap beyond ``prm[11] * d`` (1 % of d).
 
     Static friction against the table resists the horizontal separation of two bottom-layer
@@ -464,14 +464,15 @@ def _deep_overlap_pass(x: ti.template(), p: ti.template(), q: ti.template(), cnt
     list one it moved (``mark``, cleared before pass 1; lists are symmetric): any other grain and
     all its neighbours are where they were when it last found nothing to fix, so it would not
     move. Exactly the result of visiting every grain (``k_pass = 0``, for tests), at the cost of
-    one pass plus the few grains that move."""
+    one pass plus the few grains that move. ``k_pass`` is a run-time value, so the passes of a
+    substep can be one rolled loop (:func:`_substep`)."""
     r, d = prm[0], prm[1]
     tol = prm[11] * d
     ti.loop_config(serialize=ser)
     for kk in range(na):
         i = act[kk]
         # a mark written by a neighbour during this pass reads as ``k_pass``: still >= k_pass - 1
-        if cnt[i] < sleep_steps and (ti.static(k_pass <= 1) or mark[i] >= k_pass - 1):
+        if cnt[i] < sleep_steps and (k_pass <= 1 or mark[i] >= k_pass - 1):
             pi = p[i]
             moved = 0
             m = nnb[i]
@@ -820,8 +821,8 @@ def _neighbour_list(i: ti.i32, p: ti.template(), order: ti.template(), start: ti
     # the 27 cells around as 9 rows along x: cells x-1..x+1 of a row are consecutive in the cell
     # order, so each row is one contiguous range of ``order``
     x_lo, x_hi = ti.max(c[0] - 1, 0), ti.min(c[0] + 1, dims[0] - 1)
-    for b, e in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-        cy, cz = c[1] + b, c[2] + e
+    for be in range(9):  # a loop, not 9 copies (a smaller kernel); rows in the order b, e = -1..1, e fastest
+        cy, cz = c[1] + be // 3 - 1, c[2] + be % 3 - 1
         if cy >= 0 and cz >= 0 and cy < dims[1] and cz < dims[2]:
             row = (cz * dims[1] + cy) * dims[0]
             for q in range(start[row + x_lo], start[row + x_hi] + count[row + x_hi]):
@@ -934,14 +935,25 @@ def _substep(x: ti.template(), p: ti.template(), q: ti.template(), v: ti.templat
             _solve_contacts(x, p, q, cnt, nb, nnb, wsh, lam, lams, act, na, prm, sleep_steps, ser)
     _snapshot(p, q, act, na, light)
     _friction_pass(x, p, q, cnt, nb, nnb, wsh, lam, lams, flag, act, na, prm, sleep_steps, ser)
-    for kd in ti.static(range(deep)):
-        _snapshot(p, q, act, na, light)
-        if ti.static(kd == 0):  # ``cid`` is scratch outside the rebuild: the overlap passes' marks
-            ti.loop_config(serialize=light)
-            for kk in range(na):
-                cid[act[kk]] = 0
-        _deep_overlap_pass(x, p, q, cnt, nb, nnb, wsh, lams, cid, act, na, prm, sleep_steps, ser,
-                           ti.static(0 if deep_all else kd + 1))
+    if ti.static(rolled):  # one copy of the overlap pass in a loop (as the contact iterations)
+        for kd in range(deep):
+            _snapshot(p, q, act, na, light)
+            if kd == 0:  # ``cid`` is scratch outside the rebuild: the overlap passes' marks
+                for kk in range(na):
+                    cid[act[kk]] = 0
+            k_pass = kd + 1
+            if ti.static(deep_all):
+                k_pass = 0
+            _deep_overlap_pass(x, p, q, cnt, nb, nnb, wsh, lams, cid, act, na, prm, sleep_steps, ser, k_pass)
+    else:
+        for kd in ti.static(range(deep)):
+            _snapshot(p, q, act, na, light)
+            if ti.static(kd == 0):  # ``cid`` is scratch outside the rebuild: the overlap passes' marks
+                ti.loop_config(serialize=light)
+                for kk in range(na):
+                    cid[act[kk]] = 0
+            _deep_overlap_pass(x, p, q, cnt, nb, nnb, wsh, lams, cid, act, na, prm, sleep_steps, ser,
+                               ti.static(0 if deep_all else kd + 1))
     _update(x, p, v, xb, xa, cnt, flag, nb, nnb, act, na, n, dt, vcap, damp, v_sleep, sleep_steps, prm, out, ser)
     moved = _predict(x, p, v, xb, cnt, act, na, dt, g, sleep_steps, light)
     for a in ti.static(range(5)):

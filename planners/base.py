@@ -178,6 +178,10 @@ class Planner:
                 parent[path[-1]] = resolve_solver("auto", n_cells)
         return node
 
+    def reset(self) -> None:
+        """Forget what an episode taught the planner before the next one with the same planner
+        object (the episode calls it before its first step). Nothing to forget here."""
+
     def observe(self, before: HeightMap, sweep: Sweep, after: HeightMap) -> None:
         """Called by the episode after every executed ``sweep`` with the observed maps before and
         after it. A no-op here; planners that learn from what they see (LOOKAHEAD) override it."""

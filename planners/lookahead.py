@@ -163,6 +163,12 @@ class LookaheadPlanner(Planner):
         super().set_task(grading, blade_for)
         self.ours.set_task(grading, blade_for)
 
+    def reset(self) -> None:
+        """As :meth:`Planner.reset`, for LOOKAHEAD's OURS (its own observed sweeps are kept: the
+        model learns across episodes only in the same object, as before)."""
+        super().reset()
+        self.ours.reset()
+
     @classmethod
     def result_irrelevant_keys(cls, grading: bool) -> tuple[tuple[str, ...], ...]:
         """Its OURS's name, and its OURS's (:meth:`OursPlanner.result_irrelevant_keys`) under ``ours``."""
@@ -211,7 +217,7 @@ class LookaheadPlanner(Planner):
             for k in np.argsort(value, kind="stable")[: self.beam]:
                 if preds[k].is_empty:
                     continue
-                s2, e2, _, _ = self._candidates(preds[k], target, rng)
+                s2, e2, _, _ = self._candidates(preds[k], target, rng, observed=False)
                 second = []
                 for a, b in zip(s2, e2):
                     p2 = self.model.predict(preds[k], Sweep(a, b, self.width_m))
@@ -263,10 +269,10 @@ class LookaheadPlanner(Planner):
 
     # -- candidates ---------------------------------------------------------------------------------
 
-    def _candidates(self, current: HeightMap, target: HeightMap, rng: np.random.Generator):
+    def _candidates(self, current: HeightMap, target: HeightMap, rng: np.random.Generator, observed: bool = True):
         """``(starts (C, 2), ends (C, 2), proxy scores (C,), n_ours)``: OURS's ``n_ours`` best (highest
         proxy score first), then the excess-to-lack pairs."""
-        sampled = self.ours.candidate_set(current, target, rng, score=False)   # OURS's, unscored
+        sampled = self.ours.candidate_set(current, target, rng, score=False, observed=observed)   # OURS's, unscored
         delta_min, workspace = sampled.delta_min_m, self.workspace_for(current)
         s2, e2 = self.ours.along_walls(*self._excess_pairs(current, target, rng, workspace, delta_min), workspace)
         starts = self.clip_points(np.concatenate([sampled.starts_m, s2]), current)

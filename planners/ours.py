@@ -69,6 +69,7 @@ moving it by ``d`` costs ``d``.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -264,28 +265,35 @@ class OursPlanner(Planner):
             ``1``: always ``G``. The gain is off while the sweeps grade (``+task=level``).
         gain_overshoot: ``lambda`` of ``G``: the extra weight of a push past the target along the sweep
             (0: ``G`` alone, slope 1 past the target).
+        gain_stall_sweeps: with ``proxy="gain"``, ``k``: ``G`` also gives way to ``g`` for the rest of
+            the episode once the observed ``W1`` fell by less than ``gain_stall_drop`` (a fraction)
+            over the last ``k`` steps (:meth:`choose_proxy`); ``0``: off.
+        gain_stall_drop: that fraction.
     """
 
     name = "ours"
     solver_keys = (("solver",),)
     #: the wall rule came later (issue 25): a stored run without it ran with it off
     added_settings = ((("along_walls_m",), 0.0), (("wall_clearance_m",), 0.002), (("proxy",), "paper"),
-                      (("gain_overshoot",), 0.0), (("gain_overlap",), 1.0))
+                      (("gain_overshoot",), 0.0), (("gain_overlap",), 1.0),
+                      (("gain_stall_sweeps",), 0), (("gain_stall_drop",), 0.05))
     #: the settings that act only while the sweeps grade (``+task=level``): on a shaping task they
     #: cannot change the result (:meth:`result_irrelevant_keys`)
     GRADING_ONLY = ("alpha_minus_grade", "carry_through", "carry_margin_m")
     #: the settings that act only on a shaping task: the wall rule and the gain proxy are off while the
     #: sweeps grade
-    SHAPING_ONLY = ("along_walls_m", "wall_clearance_m", "proxy", "gain_overshoot", "gain_overlap")
+    SHAPING_ONLY = ("along_walls_m", "wall_clearance_m", "proxy", "gain_overshoot", "gain_overlap",
+                    "gain_stall_sweeps", "gain_stall_drop")
     #: the settings that act only with ``proxy="gain"``
-    GAIN_ONLY = ("gain_overshoot", "gain_overlap")
+    GAIN_ONLY = ("gain_overshoot", "gain_overlap", "gain_stall_sweeps", "gain_stall_drop")
 
     def __init__(self, alpha_plus: float = 1.0, alpha_minus: float = 100.0, n_samples: int = 10,
                  delta_refine_m: float = 0.02, delta_min_m: float | None = None, solver: str = DEFAULT_SOLVER,
                  ot_mode: str = "full", back_offsets_m=(0.0,), alpha_minus_grade: float = 1.0,
                  carry_through: bool = True, carry_margin_m: float = 0.02, along_walls_m: float = 0.0,
                  wall_clearance_m: float = 0.002, proxy: str = "paper",
-                 gain_overlap: float = 1.0, gain_overshoot: float = 0.0, **kw):
+                 gain_overlap: float = 1.0, gain_overshoot: float = 0.0, gain_stall_sweeps: int = 0,
+                 gain_stall_drop: float = 0.05, **kw):
         super().__init__(**kw)
         if proxy not in PROXIES:
             raise ValueError(f"planner.proxy must be one of {', '.join(PROXIES)}, got {proxy!r}")
@@ -297,6 +305,15 @@ class OursPlanner(Planner):
                 not gain_overshoot >= 0:
             raise ValueError(f"planner.gain_overshoot must be a non-negative weight, got {gain_overshoot!r}")
         self.gain_overshoot = float(gain_overshoot)
+        if isinstance(gain_stall_sweeps, bool) or not isinstance(gain_stall_sweeps, (int, np.integer)) or \
+                gain_stall_sweeps < 0:
+            raise ValueError(f"planner.gain_stall_sweeps must be a whole number of sweeps >= 0 (0: off), "
+                             f"got {gain_stall_sweeps!r}")
+        if isinstance(gain_stall_drop, bool) or not isinstance(gain_stall_drop, (int, float)) or \
+                not 0 <= gain_stall_drop < 1:
+            raise ValueError(f"planner.gain_stall_drop must be a fraction in [0, 1), got {gain_stall_drop!r}")
+        self.gain_stall_sweeps, self.gain_stall_drop = int(gain_stall_sweeps), float(gain_stall_drop)
+        self._stall = None   # (digest of the target's heights, observed W1s towards it in m, stalled)
         for key, value in (("along_walls_m", along_walls_m), ("wall_clearance_m", wall_clearance_m)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"planner.{key} must be a non-negative distance in metres, got {value!r}")
@@ -356,10 +373,12 @@ class OursPlanner(Planner):
     @classmethod
     def without_inert(cls, node: dict) -> dict:
         """``node`` (an OURS config node, changed in place) without :attr:`GAIN_ONLY` when its ``proxy``
-        is ``paper``."""
+        is ``paper``, and without ``gain_stall_drop`` when ``gain_stall_sweeps`` is 0."""
         if node.get("proxy", "paper") == "paper":
             for key in cls.GAIN_ONLY:
                 node.pop(key, None)
+        if node.get("gain_stall_sweeps", 0) == 0:
+            node.pop("gain_stall_drop", None)
         return node
 
     @property
@@ -378,17 +397,48 @@ class OursPlanner(Planner):
         minus = self.gain_overshoot if self.active_proxy == "gain" else self.overshoot_weight
         return score_sweeps(starts_m, ends_m, self.width_m, src, tgt, mass, self.alpha_plus, minus, self.active_proxy)
 
-    def choose_proxy(self, current: HeightMap, target: HeightMap) -> str:
+    def choose_proxy(self, current: HeightMap, target: HeightMap, w1_m: float | None = None) -> str:
         """The proxy this step scores with (:attr:`active_proxy`): ``proxy``, except that ``"gain"``
-        gives way to ``"paper"`` once the overlap ``sum_i min(h~_S,i, h~_T,i)`` of the current and
-        target maps (the share of the material already in place) reaches ``gain_overlap``, and to it
-        while the sweeps grade (``+task=level``: the gain is the plain push model's, not the grading
-        one's)."""
+        gives way to ``"paper"``
+
+        * once the overlap ``sum_i min(h~_S,i, h~_T,i)`` of the current and target maps (the share of
+          the material already in place) reaches ``gain_overlap``;
+        * for the rest of the episode, once the gain stalled (:meth:`gain_stalled`; ``w1_m``, this
+          observed step's ``W1``, is recorded there; ``None``: a predicted map, not recorded);
+        * while the sweeps grade (``+task=level``: the gain is the plain push model's, not the
+          grading one's)."""
         self.active_proxy = "paper" if self.grading else self.proxy
         if self.active_proxy == "gain" and self.gain_overlap < 1.0:
             if float(np.minimum(current.normalised(), target.normalised()).sum()) >= self.gain_overlap:
                 self.active_proxy = "paper"
+        if self.proxy == "gain" and not self.grading and self.gain_stall_sweeps > 0 and self.gain_stalled(target, w1_m):
+            self.active_proxy = "paper"
         return self.active_proxy
+
+    def gain_stalled(self, target: HeightMap, w1_m: float | None) -> bool:
+        """Whether the gain has stalled in this episode: at some step ``t`` so far, with ``k =
+        gain_stall_sweeps``, the observed ``W1_t >= (1 - gain_stall_drop) W1_{t-k}``. The large moves
+        the gain chooses no longer pay once they stop lowering the ``W1`` the planner observes (on
+        four heaps to regroup they stalled at about 20 mm, where ``g`` went on to 14-16;
+        benchmarks/headroom/README.md). ``w1_m`` (m) is recorded as this step's; the record is kept
+        per target (its heights' digest), with the planner (a checkpoint restores it), and
+        :meth:`reset` forgets it."""
+        key = hashlib.blake2b(np.ascontiguousarray(target.heights_m).tobytes(), digest_size=16).hexdigest()
+        if self._stall is None or self._stall[0] != key:
+            self._stall = (key, [], False)
+        _, w1s, stalled = self._stall
+        if w1_m is not None and not stalled:
+            w1s.append(float(w1_m))
+            k = self.gain_stall_sweeps
+            if len(w1s) > k and w1s[-1] >= (1.0 - self.gain_stall_drop) * w1s[-1 - k]:
+                stalled = True
+                self._stall = (key, [], True)
+        return stalled
+
+    def reset(self) -> None:
+        """Forget what the last episode set (:meth:`gain_stalled`'s record)."""
+        super().reset()
+        self._stall = None
 
     def scored_plan(self, plan: TransportPlan, current: HeightMap, target: HeightMap) -> TransportPlan:
         """The edges the candidates are scored against: ``plan``, and with ``proxy="gain"`` on an
@@ -405,19 +455,21 @@ class OursPlanner(Planner):
                              np.concatenate([plan.tgt_xy_m, xy]), plan.cost_m, plan.solver)
 
     def candidate_set(self, current: HeightMap, target: HeightMap, rng: np.random.Generator,
-                      score: bool = True) -> CandidateSet:
+                      score: bool = True, observed: bool = True) -> CandidateSet:
         """OURS's candidates for one step (steps 1-3 of the module docstring): the transport map
         ``T* = OT(h~_S, h~_T)``, ``L`` edges sampled from it, their ends every ``delta_refine_m``, their
         starts backed off by ``back_offsets_m`` (:meth:`candidates`), and, with ``score=True``, the
         sweeps clamped into the workspace and scored (:meth:`proxy_scores`).
 
         ``score=False`` returns the sweeps as sampled, unscored: for a planner that adds candidates
-        of its own before scoring them all (LOOKAHEAD). Draws ``rng`` as one OURS step does. Raises
+        of its own before scoring them all (LOOKAHEAD). ``observed=False``: ``current`` is a predicted
+        map, not this step's (its ``W1`` is not recorded, :meth:`gain_stalled`). Draws ``rng`` as one
+        OURS step does. Raises
         :class:`~planners.base.TargetReached` when every transport edge is shorter than
         ``delta_min``, :class:`~planners.base.NoReachableSweep` when no scored sweep lies in the
         workspace."""
         plan = transport_plan(current, target, solver=self.solver, mode=self.ot_mode)
-        self.choose_proxy(current, target)
+        self.choose_proxy(current, target, plan.cost_m if observed else None)
         delta_min = current.resolution_m if self.delta_min_m is None else self.delta_min_m
         starts, ends = self.candidates(plan, delta_min, rng, self.workspace_for(current))
         if not score:

@@ -175,3 +175,56 @@ def test_the_gain_settings_cannot_distinguish_runs_under_the_papers_proxy():
     la = {"planner": {"_target_": "planners.LookaheadPlanner", "name": "lookahead",
                       "ours": {"_target_": "planners.OursPlanner", "proxy": "paper", "gain_overlap": 0.65}}}
     assert comparable_config(la)["planner"]["ours"].get("gain_overlap") is None
+
+
+def test_gain_gives_way_for_good_once_the_observed_w1_stalls(sep2):
+    """gain_stall_sweeps k / gain_stall_drop eps: the gain scores until an observed W1 is at least
+    (1 - eps) times the one k steps before; then g for the rest of the episode (per target, reset
+    between episodes, and predicted maps are not recorded)."""
+    cur, tgt = sep2
+    kw = dict(ot_mode="excess", solver="pot", workspace_m=cur.grid.extent_m)
+    p = OursPlanner(proxy="gain", gain_stall_sweeps=2, gain_stall_drop=0.05, **kw)
+    w1s = [0.10, 0.08, 0.07, 0.09]     # 0.07 >= 0.95 * 0.10? no; 0.09 >= 0.95 * 0.08 (two steps back): stalled
+    got = [p.choose_proxy(cur, tgt, w) for w in w1s]
+    assert got == ["gain", "gain", "gain", "paper"]
+    assert p.choose_proxy(cur, tgt, 0.01) == "paper"             # for good: a later drop does not undo it
+    assert p.choose_proxy(cur, tgt, None) == "paper"
+    other = HeightMap(tgt.heights_m[::-1].copy(), tgt.grid)
+    assert p.choose_proxy(cur, other, 0.10) == "gain"            # another target: a new record
+    p.reset()
+    assert [p.choose_proxy(cur, tgt, w) for w in w1s[:3]] == ["gain"] * 3
+    q = OursPlanner(proxy="gain", gain_stall_sweeps=2, **kw)
+    for _ in range(5):                                              # predicted maps: never recorded
+        assert q.choose_proxy(cur, tgt, None) == "gain"
+    off = OursPlanner(proxy="gain", **kw)
+    assert [off.choose_proxy(cur, tgt, w) for w in w1s] == ["gain"] * 4
+    # the record goes with the planner: a pickled (checkpointed) one goes on where it was
+    import pickle
+    r = OursPlanner(proxy="gain", gain_stall_sweeps=2, gain_stall_drop=0.05, **kw)
+    for w in w1s[:3]:
+        r.choose_proxy(cur, tgt, w)
+    assert pickle.loads(pickle.dumps(r)).choose_proxy(cur, tgt, 0.09) == "paper"
+    # a step of the planner records the W1 it solves (candidate_set)
+    s = OursPlanner(proxy="gain", gain_stall_sweeps=1, gain_stall_drop=0.05, **kw)
+    s.candidate_set(cur, tgt, np.random.default_rng(0))
+    assert s.active_proxy == "gain"
+    s.candidate_set(cur, tgt, np.random.default_rng(0))              # the same map again: W1 unchanged
+    assert s.active_proxy == "paper"
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match="planner.gain_stall_sweeps"):
+            OursPlanner(proxy="gain", gain_stall_sweeps=bad)
+    for bad in (-0.1, 1.0, True, "0.05"):
+        with pytest.raises(ValueError, match="planner.gain_stall_drop"):
+            OursPlanner(proxy="gain", gain_stall_sweeps=3, gain_stall_drop=bad)
+
+
+def test_the_stall_drop_cannot_distinguish_runs_without_the_stall_rule():
+    from sandsim.experiment.config_compare import comparable_config
+
+    def run(**ours):
+        return {"planner": {"_target_": "planners.OursPlanner", "name": "ours", "proxy": "gain", **ours}}
+
+    assert comparable_config(run(gain_stall_sweeps=0, gain_stall_drop=0.2)) == comparable_config(run())
+    assert comparable_config(run(gain_stall_sweeps=3)) != comparable_config(run())
+    assert comparable_config(run(gain_stall_sweeps=3, gain_stall_drop=0.2)) != \
+        comparable_config(run(gain_stall_sweeps=3))

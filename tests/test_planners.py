@@ -53,6 +53,7 @@ def test_ours_yaml_has_the_paper_defaults():
     assert 0.0 in ours.back_offsets_m and ours.ot_mode == "excess" and ours.delta_min_m == 0.03
     assert paper.proxy == "paper"
     assert (ours.proxy, ours.gain_overlap) == ("gain", 0.65)   # the held-out setting (benchmarks/headroom)
+    assert (ours.gain_stall_sweeps, ours.gain_stall_drop) == (3, 0.05)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -338,7 +339,8 @@ def test_a_planner_declares_its_task_and_what_of_its_config_decides_a_result():
     p.set_task(False, rule)                            # a shaping task: no blade rule
     assert not p.grading and p.blade_for is None
     assert Planner.result_irrelevant_keys(False) == () and OursPlanner.result_irrelevant_keys(True) == (
-        ("along_walls_m",), ("wall_clearance_m",), ("proxy",), ("gain_overshoot",), ("gain_overlap",))
+        ("along_walls_m",), ("wall_clearance_m",), ("proxy",), ("gain_overshoot",), ("gain_overlap",),
+        ("gain_stall_sweeps",), ("gain_stall_drop",))
     assert OursPlanner.result_irrelevant_keys(False) == (("alpha_minus_grade",), ("carry_through",),
                                                          ("carry_margin_m",))
     node = {"_target_": "planners.OursPlanner", "solver": "auto"}

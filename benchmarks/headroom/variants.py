@@ -141,6 +141,112 @@ class EarlyModel:
         self.base.observe(before, sweep, after)
 
 
+class ArbitratedOurs:
+    """OURS whose sweep, while the gain proxy is active (``always``: at every step), is the one of
+    least push-model W1 among the ``k`` best distinct-start candidates of each proxy (``G`` and
+    ``g``), instead of the active proxy's best alone: the push model (:mod:`planners.push_model`)
+    predicts each one's map and :func:`planners.ot.emd_m` scores it against the target."""
+
+    def __init__(self, base, k=3, always=False, kp=None):
+        self.base, self.k, self.always = base, int(k), bool(always)
+        self.kp = self.k if kp is None else int(kp)    # the other proxy's candidates
+        base._plan = self._plan
+
+    def __getattr__(self, name):
+        return getattr(self.base, name)
+
+    def __call__(self, current, target, rng=None):
+        return self.base(current, target, rng)
+
+    @staticmethod
+    def _top(scores, starts, k):
+        """Indices of the best candidate of each of the ``k`` best-scoring distinct starts."""
+        order = np.argsort(-scores, kind="stable")
+        seen, out = set(), []
+        for i in order:
+            key = (round(float(starts[i, 0]), 9), round(float(starts[i, 1]), 9))
+            if key not in seen:
+                seen.add(key)
+                out.append(int(i))
+                if len(out) == k:
+                    break
+        return out
+
+    def _plan(self, current, target, rng):
+        from planners.heightmap import Sweep
+        from planners.ot import emd_m
+        from planners.push_model import push
+        b = self.base
+        cands = b.candidate_set(current, target, rng)
+        scores = cands.scores
+        best = int(np.argmax(scores))
+        if b.active_proxy == "gain" or self.always:
+            active = b.active_proxy
+            b.active_proxy = "paper" if active == "gain" else "gain"
+            other = b.proxy_scores(cands.starts_m, cands.ends_m, b.scored_plan(cands.plan, current, target))
+            b.active_proxy = active
+            pool = self._top(scores, cands.starts_m, self.k)
+            pool += [i for i in self._top(other, cands.starts_m, self.kp) if i not in pool]
+            w1 = [emd_m(push(current, Sweep(cands.starts_m[i], cands.ends_m[i], b.width_m)), target, b.solver)
+                  for i in pool]
+            best = pool[int(np.argmin(w1))]
+        b.last_info = {"plan": cands.plan, "candidate_starts_m": cands.starts_m, "candidate_ends_m": cands.ends_m,
+                       "scores": scores, "best": best}
+        meta = {"score": float(scores[best]), "n_candidates": int(scores.size)}
+        return b.carried(Sweep(cands.starts_m[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
+
+
+class RatioHandover:
+    """OURS whose gain proxy also gives way to the paper's once the observed W1 has fallen to ``r``
+    times the W1 of the episode's first planning step (the first call, or the first after the
+    target changed), besides ``gain_overlap``."""
+
+    def __init__(self, base, r=0.35):
+        self.base, self.r, self.first, self.key = base, float(r), None, None
+        self._choose = base.choose_proxy
+        base.choose_proxy = self.choose_proxy
+
+    def __getattr__(self, name):
+        return getattr(self.base, name)
+
+    def __call__(self, current, target, rng=None):
+        return self.base(current, target, rng)
+
+    def choose_proxy(self, current, target):
+        from planners.ot import transport_plan
+        active = self._choose(current, target)
+        w1 = transport_plan(current, target, solver=self.base.solver, mode=self.base.ot_mode).cost_m
+        key = hash(target.heights_m.tobytes())
+        if self.key != key:
+            self.key, self.first = key, w1
+        if active == "gain" and w1 <= self.r * self.first:
+            self.base.active_proxy = active = "paper"
+        return active
+
+
+class StallHandover(RatioHandover):
+    """OURS whose gain proxy also gives way (for good) to the paper's once the observed W1 fell by
+    less than ``eps`` (a fraction) over the last ``k`` sweeps, besides ``gain_overlap``."""
+
+    def __init__(self, base, k=3, eps=0.05):
+        super().__init__(base)
+        self.k, self.eps, self.hist, self.latched = int(k), float(eps), [], False
+
+    def choose_proxy(self, current, target):
+        from planners.ot import transport_plan
+        active = self._choose(current, target)
+        w1 = transport_plan(current, target, solver=self.base.solver, mode=self.base.ot_mode).cost_m
+        key = hash(target.heights_m.tobytes())
+        if self.key != key:
+            self.key, self.hist, self.latched = key, [], False
+        self.hist.append(w1)
+        if len(self.hist) > self.k and self.hist[-1] >= (1 - self.eps) * self.hist[-1 - self.k]:
+            self.latched = True
+        if active == "gain" and self.latched:
+            self.base.active_proxy = active = "paper"
+        return active
+
+
 def make(spec: str, base):
     name, _, args = spec.partition(":")
     kw = {}
@@ -157,6 +263,12 @@ def make(spec: str, base):
         return WallOurs(base, **kw)
     if name == "early":
         return EarlyModel(base, k=kw.get("k", 3), after=kw.get("after", "ours"), prior=kw.get("prior", False))
+    if name == "ratio":
+        return RatioHandover(base, r=kw.get("r", 0.35))
+    if name == "stall":
+        return StallHandover(base, k=kw.get("k", 3), eps=kw.get("eps", 0.05))
+    if name == "arb":
+        return ArbitratedOurs(base, k=kw.get("k", 3), always=kw.get("always", False), kp=kw.get("kp"))
     if name == "cost":
         return CostOurs(base, **kw)
     raise SystemExit(f"variants: unknown variant {name!r}")

@@ -3,8 +3,7 @@
 # candidates also start further back along each sampled edge, sweeps are at least 3 cm long, the
 # transport map is solved between the excess and lack maps (same W1), and sweeps beside a wall run
 # parallel to it, and the early sweeps are scored by the transport they save (proxy=gain, until 65 % of
-# the material is in place; benchmarks/headroom/README.md: held out, lower than the paper's score on
-# separation from one or two blobs and on Table I, worse from four blobs and on the letters).
+# the material is in place, or until the W1 stalls; benchmarks/headroom/README.md).
 # planner=ours_paper is the paper verbatim; proxy=paper restores the paper's score throughout.
 _target_: planners.OursPlanner
 name: ours
@@ -27,3 +26,5 @@ wall_clearance_m: 0.002  # the tool's clearance beside a wall, m (the simulator'
 proxy: gain            # the candidates' score: paper (g(T, a)) | gain (transport cost the push model saves)
 gain_overshoot: 0.0    # ... lambda: a push past the target along the sweep costs 1 + lambda per metre (0: 1)
 gain_overlap: 0.65     # ... gain only while less than this share of the material is in place, then paper (1: always)
+gain_stall_sweeps: 3   # ... and, for good, paper once the observed W1 fell by less than gain_stall_drop over this many sweeps (0: off)
+gain_stall_drop: 0.05  # ... that fraction

@@ -504,6 +504,7 @@ def run_episode(ep: Episode, out_dir, config: dict | None = None) -> dict:
         if saved is None:
             with clock("reset"):
                 initial, target = start_episode(ep, rng_target)
+            ep.planner.reset()   # a fresh episode (a resumed one keeps the checkpoint's planner)
             with clock("metrics"):
                 e0, i0 = measure(initial, target, ep.iou_threshold_m)
             g0 = grade_errors(initial, target, ep.grade_tolerance_m)

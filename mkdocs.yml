@@ -92,6 +92,7 @@ nav:
       - "Headroom: tuning runs": benchmarks/headroom/tuning.md
       - "Headroom: the gain proxy, held out": benchmarks/headroom/h25_eval.md
       - "Headroom: the gain proxy, tuning": benchmarks/headroom/h25_tuning.md
+      - "Headroom: the stall rule, tuning": benchmarks/headroom/h26_tuning.md
   - API reference:
       - planners: api/planners.md
       - sandsim.envs: api/envs.md

@@ -499,6 +499,10 @@ class PlannerPolicy:
 
     def __call__(self, obs: dict) -> PlannedAction:
         current, target = self._maps(obs)
+        if self._env is not None and self._env._step == 0 and self.last_sweep is not None:
+            # the environment was reset: a new episode (the last sweep is not this map's past)
+            self.planner.reset()
+            self.last_sweep = self._last_map = None
         ep = getattr(self._env, "_ep", None) if self._env is not None else None
         if ep is not None:  # the task's blade rule, as the CLI's episode hands it (Planner.set_task)
             self.planner.set_task(bool(getattr(ep.task, "grades", False)), ep.task.blade_height_m)

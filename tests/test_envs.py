@@ -286,6 +286,15 @@ def test_planner_policy_defaults_and_float32_observations():
     assert isinstance(action, PlannedAction) and action.sweep == policy.last_sweep
     assert action.dtype == np.float64 and action.shape == (4,) and np.all(np.abs(action) <= 1)
     assert np.clip(action, -1, 1).sweep is None  # derived arrays carry no sweep
+    env.step(action)
+    resets = []
+    policy.planner.reset = lambda: resets.append(1)
+    obs, _ = env.reset(seed=1)                 # a new episode with the same policy
+    action = policy(obs)
+    assert resets == [1]                       # Planner.reset, as the CLI's episode calls it
+    obs, *_ = env.step(action)
+    policy(obs)
+    assert resets == [1]                       # not within an episode
     plain = PlannerPolicy("ours", seed=0)  # no env: from the float32 observation on the default grid
     assert env.action_space.contains(np.asarray(plain(obs)))
     with pytest.raises(ValueError, match="one policy per environment"):

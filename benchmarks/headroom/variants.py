@@ -212,9 +212,9 @@ class RatioHandover:
     def __call__(self, current, target, rng=None):
         return self.base(current, target, rng)
 
-    def choose_proxy(self, current, target):
+    def choose_proxy(self, current, target, w1_m=None):
         from planners.ot import transport_plan
-        active = self._choose(current, target)
+        active = self._choose(current, target, w1_m)
         w1 = transport_plan(current, target, solver=self.base.solver, mode=self.base.ot_mode).cost_m
         key = hash(target.heights_m.tobytes())
         if self.key != key:
@@ -226,15 +226,16 @@ class RatioHandover:
 
 class StallHandover(RatioHandover):
     """OURS whose gain proxy also gives way (for good) to the paper's once the observed W1 fell by
-    less than ``eps`` (a fraction) over the last ``k`` sweeps, besides ``gain_overlap``."""
+    less than ``eps`` (a fraction) over the last ``k`` sweeps, besides ``gain_overlap``: the tuning runs' form of
+    what ships as ``planner.gain_stall_sweeps`` / ``gain_stall_drop`` (the same runs, bit for bit)."""
 
     def __init__(self, base, k=3, eps=0.05):
         super().__init__(base)
         self.k, self.eps, self.hist, self.latched = int(k), float(eps), [], False
 
-    def choose_proxy(self, current, target):
+    def choose_proxy(self, current, target, w1_m=None):
         from planners.ot import transport_plan
-        active = self._choose(current, target)
+        active = self._choose(current, target, w1_m)
         w1 = transport_plan(current, target, solver=self.base.solver, mode=self.base.ot_mode).cost_m
         key = hash(target.heights_m.tobytes())
         if self.key != key:

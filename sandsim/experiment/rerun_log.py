@@ -30,6 +30,7 @@ when the episode ends (also when it ends with a world failure), so a ``run.rrd``
 
 from __future__ import annotations
 
+import inspect
 import os
 from pathlib import Path
 
@@ -181,7 +182,10 @@ class RerunLogger(EpisodeCallback):
     def _log_particles(self, episode) -> None:
         import rerun as rr
 
-        particles = episode.world.particles_m()
+        get = episode.world.particles_m
+        # a point cloud: any row order will do (cheaper on the simulator); worlds written before the
+        # argument are asked as before
+        particles = get(spawn_order=False) if "spawn_order" in inspect.signature(get).parameters else get()
         if particles is None:
             return
         p = np.asarray(particles, dtype=np.float32).reshape(-1, 3)

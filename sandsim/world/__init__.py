@@ -48,9 +48,10 @@ class World(ABC):
         """Raise ``ValueError`` (naming the setting) when this world cannot hold ``init`` with its
         :attr:`volume_m3`; called before the episode runs. Every world accepts anything by default."""
 
-    def particles_m(self):
+    def particles_m(self, spawn_order: bool = True):
         """Particle positions ``(N, 3)`` in the table frame, metres, for worlds that have particles
-        (the simulator); ``None`` otherwise. Used by loggers only."""
+        (the simulator); ``None`` otherwise. Row ``i`` is the ``i``-th particle placed; with
+        ``spawn_order=False`` the rows may come in any order (cheaper: a logger's point cloud)."""
         return None
 
     #: :meth:`restore` continues exactly where :meth:`state` was taken (simulated worlds); ``False``

@@ -406,7 +406,7 @@ class HardwareWorld(World):
                      injection)
         log.warning("sweep %d: %s; robot recovered, the episode goes on", self.sweeps_planned, exc)
 
-    def particles_m(self):
+    def particles_m(self, spawn_order: bool = True):
         return self.scene.particles_m() if self.scene is not None else None
 
     def close(self) -> None:

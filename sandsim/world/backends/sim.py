@@ -159,8 +159,11 @@ class SimWorld(World):
         except SimulationError as exc:
             raise WorldError(f"sim: {exc}") from None
 
-    def particles_m(self):
-        return self.scene.positions() if self._reset else None
+    def particles_m(self, spawn_order: bool = True):
+        if not self._reset:
+            return None
+        # the solver's own order skips reading and applying its permutation (and the float64 copy)
+        return self.scene.positions() if spawn_order else self.scene.solver.positions(spawn_order=False)
 
     resumes_exactly = True
 

@@ -196,7 +196,17 @@ class ArbitratedOurs:
         return b.carried(Sweep(cands.starts_m[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
 
 
-class RatioHandover:
+class _Wrapped:
+    """A planner variant that hands everything it does not define to ``base``, the planner."""
+
+    def __getattr__(self, name):
+        return getattr(self.base, name)
+
+    def __call__(self, current, target, rng=None):
+        return self.base(current, target, rng)
+
+
+class RatioHandover(_Wrapped):
     """OURS whose gain proxy also gives way to the paper's once the observed W1 has fallen to ``r``
     times the W1 of the episode's first planning step (the first call, or the first after the
     target changed), besides ``gain_overlap``."""
@@ -205,12 +215,6 @@ class RatioHandover:
         self.base, self.r, self.first, self.key = base, float(r), None, None
         self._choose = base.choose_proxy
         base.choose_proxy = self.choose_proxy
-
-    def __getattr__(self, name):
-        return getattr(self.base, name)
-
-    def __call__(self, current, target, rng=None):
-        return self.base(current, target, rng)
 
     def choose_proxy(self, current, target, w1_m=None):
         from planners.ot import transport_plan
@@ -248,6 +252,56 @@ class StallHandover(RatioHandover):
         return active
 
 
+class GainSamples(_Wrapped):
+    """OURS sampling ``n`` edges of the transport map (instead of ``n_samples``) while the gain proxy
+    is the one scoring (``active_proxy == "gain"``: the early, large moves), ``n_samples`` after."""
+
+    def __init__(self, base, n=20):
+        self.base, self.n = base, int(n)
+        self._candidates = base.candidates
+        base.candidates = self.candidates
+
+    def candidates(self, plan, delta_min, rng, workspace_m=None):
+        keep = self.base.n_samples
+        if self.base.active_proxy == "gain":
+            self.base.n_samples = self.n
+        try:
+            return self._candidates(plan, delta_min, rng, workspace_m)
+        finally:
+            self.base.n_samples = keep
+
+
+class CrossPairs(GainSamples):
+    """OURS whose candidate set, while the gain proxy scores, also holds ``n`` DIFF-MAP-style pairs
+    drawn from the transport map: a start at an edge's source and an end at the target of another
+    edge (both drawn by mass), each at every ``delta_refine_m`` along the way and every back-off, as
+    OURS's own edges are; the wall rule applied to all."""
+
+    def candidates(self, plan, delta_min, rng, workspace_m=None):
+        b = self.base
+        starts, ends = self._candidates(plan, delta_min, rng, workspace_m)
+        if b.active_proxy != "gain" or self.n <= 0:
+            return starts, ends
+        p = plan.mass / plan.mass.sum()
+        i = rng.choice(p.size, size=self.n, p=p)
+        j = rng.choice(p.size, size=self.n, p=p)
+        s2, e2 = [], []
+        for x0, x1 in zip(plan.src_xy_m[i], plan.tgt_xy_m[j]):
+            length = float(np.linalg.norm(x1 - x0))
+            if length < max(delta_min, 1e-9):
+                continue
+            d = np.arange(b.delta_refine_m, length, b.delta_refine_m)
+            d = np.append(d[(d >= delta_min) & (d < length - 1e-9)], length)
+            u = (x1 - x0) / length
+            for back in b.back_offsets(x0, u, workspace_m):
+                s2.append(np.broadcast_to(x0 - back * u, (d.size, 2)))
+                e2.append(x0 + d[:, None] * u)
+        if not s2:
+            return starts, ends
+        s2, e2 = b.along_walls(np.concatenate(s2), np.concatenate(e2), workspace_m)
+        return np.concatenate([starts, s2]), np.concatenate([ends, e2])
+
+
 def make(spec: str, base):
     name, _, args = spec.partition(":")
     kw = {}
@@ -268,6 +322,10 @@ def make(spec: str, base):
         return RatioHandover(base, r=kw.get("r", 0.35))
     if name == "stall":
         return StallHandover(base, k=kw.get("k", 3), eps=kw.get("eps", 0.05))
+    if name == "gainl":
+        return GainSamples(base, n=kw.get("n", 20))
+    if name == "xpairs":
+        return CrossPairs(base, n=kw.get("n", 10))
     if name == "arb":
         return ArbitratedOurs(base, k=kw.get("k", 3), always=kw.get("always", False), kp=kw.get("kp"))
     if name == "cost":

@@ -93,6 +93,7 @@ nav:
       - "Headroom: the gain proxy, held out": benchmarks/headroom/h25_eval.md
       - "Headroom: the gain proxy, tuning": benchmarks/headroom/h25_tuning.md
       - "Headroom: the stall rule, tuning": benchmarks/headroom/h26_tuning.md
+      - "Headroom: the shipped default, held out": benchmarks/headroom/h26_eval.md
   - API reference:
       - planners: api/planners.md
       - sandsim.envs: api/envs.md

@@ -146,6 +146,37 @@ def test_particles_logged_when_the_world_has_them(tmp_path):
     assert all(0 < n <= 50 for n in counts)
 
 
+class _ShuffledGrainWorld(_GrainWorld):
+    """_GrainWorld whose particles come in a different row order at every call unless asked in spawn
+    order, as the simulator's do after its rebuilds re-sort them."""
+
+    calls = []
+
+    def particles_m(self, spawn_order=True):
+        p = super().particles_m()
+        type(self).calls.append(spawn_order)
+        if spawn_order:
+            return p
+        return p[np.random.default_rng(len(type(self).calls)).permutation(p.shape[0])]
+
+
+def test_a_subset_of_the_particles_is_the_same_grains_at_every_sweep(tmp_path):
+    """With more particles than ``max_particles`` the logger draws a strided subset and reads the
+    particles in spawn order (once it knows, from the first read, that it must), so the subset is the
+    same grains at every sweep; with fewer it takes them in any order (the simulator's cheaper read)."""
+    for cap, calls in ((50, [False, True, True, True]), (10 ** 6, [False, False, False])):
+        _ShuffledGrainWorld.calls = []
+        rrd = tmp_path / f"run{cap}.rrd"
+        cfg = _cfg("+task=gather", "planner=max_ot", "sweeps=2", rrd=rrd, max_particles=cap)
+        with open_dict(cfg):
+            cfg.backend._target_ = f"{__name__}._ShuffledGrainWorld"
+        run(cfg, tmp_path / f"out{cap}")
+        assert _ShuffledGrainWorld.calls == calls
+        clouds = [p for c in _read(rrd)[1]["world/particles"]
+                  for p in c.to_record_batch().column("Points3D:positions").to_pylist()]
+        assert len(clouds) == 3 and all(0 < len(p) <= cap for p in clouds)
+
+
 def test_logger_rejects_bad_settings():
     with pytest.raises(ValueError, match="path"):
         RerunLogger(None)

@@ -95,6 +95,7 @@ class RerunLogger(EpisodeCallback):
         self.path = Path(path)
         self.top_edges = int(top_edges)
         self.max_particles = int(max_particles)
+        self._subset = False  # a strided subset is drawn: read the particles in spawn order
         self.motion_poses = int(motion_poses)
         self.application_id = application_id
         self._rec = None
@@ -183,13 +184,18 @@ class RerunLogger(EpisodeCallback):
         import rerun as rr
 
         get = episode.world.particles_m
-        # a point cloud: any row order will do (cheaper on the simulator); worlds written before the
-        # argument are asked as before
-        particles = get(spawn_order=False) if "spawn_order" in inspect.signature(get).parameters else get()
+        # a point cloud: any row order will do (cheaper on the simulator), unless a subset is drawn,
+        # which must be the same grains at every sweep: then in spawn order (asked again once it is
+        # known to be needed); worlds written before the argument are asked as before
+        ordered = "spawn_order" in inspect.signature(get).parameters
+        particles = get(spawn_order=self._subset) if ordered else get()
         if particles is None:
             return
         p = np.asarray(particles, dtype=np.float32).reshape(-1, 3)
         if self.max_particles and p.shape[0] > self.max_particles:
+            if ordered and not self._subset:
+                self._subset = True
+                p = np.asarray(get(spawn_order=True), dtype=np.float32).reshape(-1, 3)
             p = p[:: int(np.ceil(p.shape[0] / self.max_particles))]
         self._rec.log("world/particles", rr.Points3D(p, radii=0.0015, colors=[(194, 164, 110)]))
 

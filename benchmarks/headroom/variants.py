@@ -113,15 +113,22 @@ class CostOurs(WallOurs):
         return np.concatenate([s, s2]), np.concatenate([e, e2])
 
 
-class EarlyModel:
+class _Wrapped:
+    """A planner variant that hands everything it does not define to ``base``, the planner."""
+
+    def __getattr__(self, name):
+        return getattr(self.base, name)
+
+    def __call__(self, current, target, rng=None):
+        return self.base(current, target, rng)
+
+
+class EarlyModel(_Wrapped):
     """A configured LOOKAHEAD that trusts its model fully (``margin_mm=0``) for its first ``k`` sweeps,
     then plans as ``after``: ``"auto"`` (LOOKAHEAD's own margin) or ``"ours"`` (its OURS alone)."""
 
     def __init__(self, base, k=3, after="ours", prior=False):
         self.base, self.k, self.after, self.calls, self.prior = base, int(k), after, 0, bool(prior)
-
-    def __getattr__(self, name):
-        return getattr(self.base, name)
 
     def __call__(self, current, target, rng=None):
         self.calls += 1
@@ -141,7 +148,7 @@ class EarlyModel:
         self.base.observe(before, sweep, after)
 
 
-class ArbitratedOurs:
+class ArbitratedOurs(_Wrapped):
     """OURS whose sweep, while the gain proxy is active (``always``: at every step), is the one of
     least push-model W1 among the ``k`` best distinct-start candidates of each proxy (``G`` and
     ``g``), instead of the active proxy's best alone: the push model (:mod:`planners.push_model`)
@@ -152,25 +159,11 @@ class ArbitratedOurs:
         self.kp = self.k if kp is None else int(kp)    # the other proxy's candidates
         base._plan = self._plan
 
-    def __getattr__(self, name):
-        return getattr(self.base, name)
-
-    def __call__(self, current, target, rng=None):
-        return self.base(current, target, rng)
-
     @staticmethod
     def _top(scores, starts, k):
         """Indices of the best candidate of each of the ``k`` best-scoring distinct starts."""
-        order = np.argsort(-scores, kind="stable")
-        seen, out = set(), []
-        for i in order:
-            key = (round(float(starts[i, 0]), 9), round(float(starts[i, 1]), 9))
-            if key not in seen:
-                seen.add(key)
-                out.append(int(i))
-                if len(out) == k:
-                    break
-        return out
+        from benchmarks.oracle.bench_oracle import distinct_starts
+        return distinct_starts(np.argsort(-scores, kind="stable"), starts, k)
 
     def _plan(self, current, target, rng):
         from planners.heightmap import Sweep
@@ -194,16 +187,6 @@ class ArbitratedOurs:
                        "scores": scores, "best": best}
         meta = {"score": float(scores[best]), "n_candidates": int(scores.size)}
         return b.carried(Sweep(cands.starts_m[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
-
-
-class _Wrapped:
-    """A planner variant that hands everything it does not define to ``base``, the planner."""
-
-    def __getattr__(self, name):
-        return getattr(self.base, name)
-
-    def __call__(self, current, target, rng=None):
-        return self.base(current, target, rng)
 
 
 class RatioHandover(_Wrapped):

@@ -65,6 +65,13 @@ of the material they collect would be carried past its target: on a blob to be s
 With ``ot_mode="excess"`` the plan has no edge for material already in place (``min(h~_S, h~_T)``
 per cell); for this proxy it is added as zero-length edges (:meth:`OursPlanner.scored_plan`), so
 moving it by ``d`` costs ``d``.
+
+The learned pick (beyond the paper, ``model_pick = k > 0``, off by default; issue 25): of the ``k``
+best-scoring candidates of distinct starts under the active proxy (the best length of each of the
+``k`` best (edge, back-off) pairs, :func:`distinct_starts`), the planner runs the one whose map after
+the sweep, predicted by the learned sweep model (:class:`planners.learned_model.LearnedSweepModel`,
+a small network trained on simulated transitions, never given the material), is closest to the
+target: ``argmin_a W1(h~_pred(a), h~_T)``. The proxy proposes, the model chooses.
 """
 
 from __future__ import annotations
@@ -80,7 +87,8 @@ from planners.ot import DEFAULT_SOLVER, TransportPlan, check_solver, transport_p
 from planners.push_model import grade_with_rest
 from planners.walls import along_walls
 
-__all__ = ["OursPlanner", "CandidateSet", "score_sweeps", "PROXIES", "DENSE_SCORE_MAX_PAIRS", "CARRY_STEPS_MAX",
+__all__ = ["OursPlanner", "CandidateSet", "score_sweeps", "distinct_starts", "PROXIES", "DENSE_SCORE_MAX_PAIRS",
+           "CARRY_STEPS_MAX",
            "ALONG_WALL_COS"]
 
 #: The wall rule (``along_walls_m``) turns a sweep that runs within ``arccos(0.8)`` = 37 deg of a
@@ -194,6 +202,21 @@ def _gain_dense(starts_m, ends_m, width_m, src_xy_m, tgt_xy_m, mass, alpha_plus=
     return np.einsum("ce,e->c", inside * gain, mass)
 
 
+def distinct_starts(order: np.ndarray, starts_m: np.ndarray, k: int) -> list[int]:
+    """The first ``k`` candidates in ``order`` with distinct starts (to 0.1 mm): OURS's candidates of one
+    sampled edge and back-off share their start and differ in length, so this is the best-scoring
+    length of each of the ``k`` best (edge, back-off) pairs, the best of all first."""
+    out, seen = [], set()
+    for c in order:
+        key = tuple(np.round(starts_m[c] * 1e4).astype(int))
+        if key not in seen:
+            seen.add(key)
+            out.append(int(c))
+            if len(out) == k:
+                break
+    return out
+
+
 def _ray_length_m(x0: np.ndarray, u: np.ndarray, workspace_m) -> float:
     """How far (metres, >= 0) the ray ``x0 + t u`` (``u`` a unit direction) runs before it leaves the
     rectangle ``workspace_m = (x_min, x_max, y_min, y_max)``."""
@@ -269,6 +292,11 @@ class OursPlanner(Planner):
             the episode once the observed ``W1`` fell by less than ``gain_stall_drop`` (a fraction)
             over the last ``k`` steps (:meth:`choose_proxy`); ``0``: off.
         gain_stall_drop: that fraction.
+        model_pick: the learned pick (module docstring): the number ``k`` of distinct-start candidates
+            whose outcomes the learned sweep model predicts, the closest to the target by predicted W1
+            run; ``0`` (default, the paper): off. Off while the sweeps grade (``+task=level``).
+        model_weights: the learned model's weight file (``None``: the shipped
+            :data:`planners.learned_model.DEFAULT_WEIGHTS`).
     """
 
     name = "ours"
@@ -276,14 +304,14 @@ class OursPlanner(Planner):
     #: the wall rule came later (issue 25): a stored run without it ran with it off
     added_settings = ((("along_walls_m",), 0.0), (("wall_clearance_m",), 0.002), (("proxy",), "paper"),
                       (("gain_overshoot",), 0.0), (("gain_overlap",), 1.0),
-                      (("gain_stall_sweeps",), 0), (("gain_stall_drop",), 0.05))
+                      (("gain_stall_sweeps",), 0), (("gain_stall_drop",), 0.05), (("model_pick",), 0))
     #: the settings that act only while the sweeps grade (``+task=level``): on a shaping task they
     #: cannot change the result (:meth:`result_irrelevant_keys`)
     GRADING_ONLY = ("alpha_minus_grade", "carry_through", "carry_margin_m")
     #: the settings that act only on a shaping task: the wall rule and the gain proxy are off while the
     #: sweeps grade
     SHAPING_ONLY = ("along_walls_m", "wall_clearance_m", "proxy", "gain_overshoot", "gain_overlap",
-                    "gain_stall_sweeps", "gain_stall_drop")
+                    "gain_stall_sweeps", "gain_stall_drop", "model_pick", "model_weights")
     #: the settings that act only with ``proxy="gain"``
     GAIN_ONLY = ("gain_overshoot", "gain_overlap", "gain_stall_sweeps", "gain_stall_drop")
 
@@ -293,8 +321,19 @@ class OursPlanner(Planner):
                  carry_through: bool = True, carry_margin_m: float = 0.02, along_walls_m: float = 0.0,
                  wall_clearance_m: float = 0.002, proxy: str = "paper",
                  gain_overlap: float = 1.0, gain_overshoot: float = 0.0, gain_stall_sweeps: int = 0,
-                 gain_stall_drop: float = 0.05, **kw):
+                 gain_stall_drop: float = 0.05, model_pick: int = 0, model_weights: str | None = None, **kw):
         super().__init__(**kw)
+        if isinstance(model_pick, bool) or not isinstance(model_pick, (int, np.integer)) or model_pick < 0:
+            raise ValueError(f"planner.model_pick must be a whole number of candidates >= 0 (0: off), got {model_pick!r}")
+        self.model_pick = int(model_pick)
+        self.model_weights = None if model_weights is None else str(model_weights)
+        self._model = None
+        if self.model_pick:
+            from planners.learned_model import LearnedSweepModel
+            try:
+                self._model = LearnedSweepModel(self.model_weights)
+            except ValueError as exc:
+                raise ValueError(f"planner.model_weights: {exc}") from None
         if proxy not in PROXIES:
             raise ValueError(f"planner.proxy must be one of {', '.join(PROXIES)}, got {proxy!r}")
         self.proxy = self.active_proxy = proxy
@@ -373,12 +412,15 @@ class OursPlanner(Planner):
     @classmethod
     def without_inert(cls, node: dict) -> dict:
         """``node`` (an OURS config node, changed in place) without :attr:`GAIN_ONLY` when its ``proxy``
-        is ``paper``, and without ``gain_stall_drop`` when ``gain_stall_sweeps`` is 0."""
+        is ``paper``, without ``gain_stall_drop`` when ``gain_stall_sweeps`` is 0, and without
+        ``model_weights`` when ``model_pick`` is 0."""
         if node.get("proxy", "paper") == "paper":
             for key in cls.GAIN_ONLY:
                 node.pop(key, None)
         if node.get("gain_stall_sweeps", 0) == 0:
             node.pop("gain_stall_drop", None)
+        if node.get("model_pick", 0) == 0:
+            node.pop("model_weights", None)
         return node
 
     @property
@@ -540,10 +582,23 @@ class OursPlanner(Planner):
         cands = self.candidate_set(current, target, rng)
         scores = cands.scores
         best = int(np.argmax(scores))
+        meta = {}
+        if self._model is not None and not self.grading:
+            best, meta["predicted_emd_mm"] = self.model_choice(cands, current, target)
         self.last_info = {"plan": cands.plan, "candidate_starts_m": cands.starts_m, "candidate_ends_m": cands.ends_m,
                           "scores": scores, "best": best}
-        meta = {"score": float(scores[best]), "n_candidates": int(scores.size)}
+        meta = {"score": float(scores[best]), "n_candidates": int(scores.size), **meta}
         return self.carried(Sweep(cands.starts_m[best], cands.ends_m[best], self.width_m, meta=meta), current, target)
+
+    def model_choice(self, cands: CandidateSet, current: HeightMap, target: HeightMap) -> tuple[int, float]:
+        """The learned pick (module docstring): ``(candidate index, its predicted W1 in mm)`` of least
+        predicted ``W1(h~_pred, h~_T)`` among the :attr:`model_pick` best distinct-start candidates."""
+        from planners.ot import emd_m
+        pool = distinct_starts(np.argsort(-cands.scores, kind="stable"), cands.starts_m, self.model_pick)
+        w1 = [emd_m(self._model.predict(current, Sweep(cands.starts_m[i], cands.ends_m[i], self.width_m)), target,
+                    self.solver) for i in pool]
+        k = int(np.argmin(w1))
+        return pool[k], 1e3 * float(w1[k])
 
     def carried(self, sweep: Sweep, current: HeightMap, target: HeightMap) -> Sweep:
         """``sweep`` as this planner executes it: carried on (:meth:`carry_through`) while grading

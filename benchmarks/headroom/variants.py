@@ -162,7 +162,7 @@ class ArbitratedOurs(_Wrapped):
     @staticmethod
     def _top(scores, starts, k):
         """Indices of the best candidate of each of the ``k`` best-scoring distinct starts."""
-        from benchmarks.oracle.bench_oracle import distinct_starts
+        from planners.ours import distinct_starts
         return distinct_starts(np.argsort(-scores, kind="stable"), starts, k)
 
     def _plan(self, current, target, rng):
@@ -186,6 +186,66 @@ class ArbitratedOurs(_Wrapped):
         b.last_info = {"plan": cands.plan, "candidate_starts_m": cands.starts_m, "candidate_ends_m": cands.ends_m,
                        "scores": scores, "best": best}
         meta = {"score": float(scores[best]), "n_candidates": int(scores.size)}
+        return b.carried(Sweep(cands.starts_m[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
+
+
+class ModelPick(_Wrapped):
+    """OURS whose first ``steps`` sweeps (``steps=0``: every sweep) are each the one of least predicted
+    W1 among the ``k`` best distinct-start candidates of its active proxy, the map after each predicted
+    by ``model``: ``learned`` (:class:`planners.learned_model.LearnedSweepModel`, ``weights`` its file),
+    ``sweep`` (the adaptive :class:`planners.sweep_model.SweepModel`, fitted to the sweeps observed so
+    far) or ``push`` (the paper's push model)."""
+
+    def __init__(self, base, k=10, steps=3, model="learned", weights=None):
+        from planners.learned_model import LearnedSweepModel
+        from planners.push_model import push
+        from planners.sweep_model import SweepModel
+        self.base, self.k, self.steps, self.model_name = base, int(k), int(steps), str(model)
+        if self.model_name == "learned":
+            self.model = LearnedSweepModel(weights)
+        elif self.model_name == "sweep":
+            self.model = SweepModel()
+        elif self.model_name == "push":
+            self.model = None
+            self._push = push
+        else:
+            raise SystemExit(f"variants: pick model must be learned, sweep or push, got {model!r}")
+        self.done = 0
+        base._plan = self._plan
+
+    def predict(self, current, sweep):
+        return self._push(current, sweep) if self.model is None else self.model.predict(current, sweep)
+
+    def reset(self):
+        self.done = 0
+        if self.model_name == "sweep":
+            self.model.reset()
+        self.base.reset()
+
+    def observe(self, before, sweep, after):
+        if self.model_name == "sweep":
+            self.model.observe(before, sweep, after)
+        self.base.observe(before, sweep, after)
+
+    def _plan(self, current, target, rng):
+        from planners.heightmap import Sweep
+        from planners.ot import emd_m
+        b = self.base
+        cands = b.candidate_set(current, target, rng)
+        scores = cands.scores
+        best = int(np.argmax(scores))
+        pred = None
+        if self.steps <= 0 or self.done < self.steps:
+            pool = ArbitratedOurs._top(scores, cands.starts_m, self.k)
+            w1 = [emd_m(self.predict(current, b.carried(Sweep(cands.starts_m[i], cands.ends_m[i], b.width_m),
+                                                        current, target)), target, b.solver) for i in pool]
+            best, pred = pool[int(np.argmin(w1))], float(min(w1)) * 1e3
+        self.done += 1
+        b.last_info = {"plan": cands.plan, "candidate_starts_m": cands.starts_m, "candidate_ends_m": cands.ends_m,
+                       "scores": scores, "best": best}
+        meta = {"score": float(scores[best]), "n_candidates": int(scores.size)}
+        if pred is not None:
+            meta["predicted_emd_mm"] = pred
         return b.carried(Sweep(cands.starts_m[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
 
 
@@ -311,6 +371,9 @@ def make(spec: str, base):
         return CrossPairs(base, n=kw.get("n", 10))
     if name == "arb":
         return ArbitratedOurs(base, k=kw.get("k", 3), always=kw.get("always", False), kp=kw.get("kp"))
+    if name == "pick":
+        return ModelPick(base, k=kw.get("k", 10), steps=kw.get("steps", 3), model=kw.get("model", "learned"),
+                         weights=kw.get("weights"))
     if name == "cost":
         return CostOurs(base, **kw)
     raise SystemExit(f"variants: unknown variant {name!r}")

@@ -46,6 +46,7 @@ sys.path.insert(0, str(ROOT))
 
 from planners import Sweep, emd_mm  # noqa: E402
 from planners.base import PlannerError  # noqa: E402
+from planners.ours import distinct_starts  # noqa: E402,F401  (the oracle's pick of OURS's candidates)
 
 VALUES = ("emd", "emd+trap")
 PLANNERS = ("ours", "lookahead")
@@ -63,21 +64,6 @@ def pick(value: np.ndarray, proxy_order: np.ndarray, chosen: int, k: int) -> lis
             if c not in out:
                 out.append(c)
     return out[:k]
-
-
-def distinct_starts(order: np.ndarray, starts_m: np.ndarray, k: int) -> list[int]:
-    """The first ``k`` candidates in ``order`` with distinct starts (to 0.1 mm): OURS's candidates of one
-    sampled edge and back-off share their start and differ in length, so this is the best-scoring
-    length of each of the ``k`` best (edge, back-off) pairs, OURS's own choice first."""
-    out, seen = [], set()
-    for c in order:
-        key = tuple(np.round(starts_m[c] * 1e4).astype(int))
-        if key not in seen:
-            seen.add(key)
-            out.append(int(c))
-            if len(out) == k:
-                break
-    return out
 
 
 def run(task: str, seed: int, k: int, value_kind: str, material: str, out_dir: Path,

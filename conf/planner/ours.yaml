@@ -28,3 +28,6 @@ gain_overshoot: 0.0    # ... lambda: a push past the target along the sweep cost
 gain_overlap: 0.65     # ... gain only while less than this share of the material is in place, then paper (1: always)
 gain_stall_sweeps: 3   # ... and, for good, paper once the observed W1 fell by less than gain_stall_drop over this many sweeps (0: off)
 gain_stall_drop: 0.05  # ... that fraction
+model_pick: 0          # the learned pick: of this many best distinct-start candidates, run the one whose map the learned
+                       # sweep model predicts closest to the target (0: off; planners/learned_model.py, issue 25)
+model_weights: null    # ... the model's weight file (null: planners/models/sweep_mlp.npz)

@@ -10,6 +10,7 @@ from planners.base import NoReachableSweep, Planner, PlannerError, TargetReached
 from planners.baselines import DiffMapPlanner, MaxOTPlanner
 from planners.metrics import DEFAULT_GRADE_TOLERANCE_M, DEFAULT_IOU_THRESHOLD_M, emd_mm, grade_errors, iou
 from planners.ot import SOLVERS, TransportPlan, emd_m, transport_plan
+from planners.learned_model import LearnedSweepModel
 from planners.lookahead import LookaheadPlanner
 from planners.ours import OursPlanner, score_sweeps
 from planners.push_model import predicted_ends_m, push
@@ -22,4 +23,5 @@ __all__ = [
     "emd_mm", "iou", "grade_errors", "DEFAULT_IOU_THRESHOLD_M", "DEFAULT_GRADE_TOLERANCE_M",
     "Planner", "PlannerError", "TargetReached", "NoReachableSweep", "OursPlanner", "MaxOTPlanner", "DiffMapPlanner",
     "score_sweeps", "push", "predicted_ends_m", "LookaheadPlanner", "SweepModel", "SweepModelParams",
+    "LearnedSweepModel",
 ]

@@ -13,11 +13,12 @@ CONF = __import__("pathlib").Path(__file__).resolve().parent.parent / "conf"
 
 def shipped_ours(**settings) -> OursPlanner:
     """planner=ours's OURS (conf/planner/ours.yaml) as planner=lookahead builds on it: the paper's proxy
-    score (conf/planner/lookahead.yaml's ``ours.proxy``)."""
+    score and no learned pick (conf/planner/lookahead.yaml's ``ours.proxy`` and ``ours.model_pick``)."""
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    return instantiate(OmegaConf.merge(OmegaConf.load(CONF / "planner" / "ours.yaml"), {"proxy": "paper"}, settings))
+    return instantiate(OmegaConf.merge(OmegaConf.load(CONF / "planner" / "ours.yaml"), {"proxy": "paper", "model_pick": 0},
+                                       settings))
 
 
 def _blobs(rng, n=3):
@@ -238,10 +239,11 @@ def test_the_config_builds_lookahead_on_planner_ours_and_refuses_the_flat_keys_n
                                      "planner.ours.n_samples=7"])
     assert msg is None
     ours_yaml = __import__("omegaconf").OmegaConf.load(CONF / "planner" / "ours.yaml")
-    own = ("n_samples", "carry_through", "proxy")
+    own = ("n_samples", "carry_through", "proxy", "model_pick")   # the keys lookahead.yaml sets for its OURS
     assert {k: v for k, v in cfg.planner.ours.items() if k not in own} == \
         {k: v for k, v in ours_yaml.items() if k not in own}   # one set of defaults
     assert cfg.planner.ours.carry_through is False and cfg.planner.ours.proxy == "paper"
+    assert cfg.planner.ours.model_pick == 0
     ep = build(cfg)
     assert isinstance(ep.planner.ours, OursPlanner) and ep.planner.ours.n_samples == 7 and ep.planner.width_m == 0.07
     for key in ("n_samples", "width_m", "solver"):

@@ -54,6 +54,7 @@ def test_ours_yaml_has_the_paper_defaults():
     assert paper.proxy == "paper"
     assert (ours.proxy, ours.gain_overlap) == ("gain", 0.65)   # the held-out setting (benchmarks/headroom)
     assert (ours.gain_stall_sweeps, ours.gain_stall_drop) == (3, 0.05)
+    assert ours.model_pick == 10 and ours._model is not None and paper.model_pick == 0   # the learned pick (h28)
 
 
 @pytest.mark.parametrize("name", NAMES)

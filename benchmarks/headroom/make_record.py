@@ -78,6 +78,7 @@ def table(eval_dir: Path, record_ring: dict | None = None) -> tuple[str, list[di
         task = "letters" if str(rs[0]["task"]).startswith("letter_") else rs[0]["task"]
         label = f"{task} from {rs[0]['init']}" + (f", {rs[0]['material']}" if rs[0]["material"] != "sand" else "") \
             + (" (no wall rule)" if "norule" in name else "") + (" (gain proxy)" if name.startswith("gain") else "") \
+            + (" (learned pick)" if name.startswith("pick") else "") \
             + (" (Table II grid)" if name.endswith("table2") else "")
         lines.append(f"| {label} | {rs[0]['planner']} | {len(rs)} | {np.median(mine):.2f} | "
                      f"{np.median(base[ok]) if ok.any() else float('nan'):.2f} | {100 * change:+.1f} % | "

@@ -194,9 +194,9 @@ class ModelPick(_Wrapped):
     W1 among the ``k`` best distinct-start candidates of its active proxy, the map after each predicted
     by ``model``: ``learned`` (:class:`planners.learned_model.LearnedSweepModel`, ``weights`` its file),
     ``sweep`` (the adaptive :class:`planners.sweep_model.SweepModel`, fitted to the sweeps observed so
-    far) or ``push`` (the paper's push model)."""
+    far) or ``push`` (the paper's push model); ``during="gain"``: only while the gain proxy scores."""
 
-    def __init__(self, base, k=10, steps=3, model="learned", weights=None):
+    def __init__(self, base, k=10, steps=3, model="learned", weights=None, during="all"):
         from planners.learned_model import LearnedSweepModel
         from planners.push_model import push
         from planners.sweep_model import SweepModel
@@ -210,6 +210,9 @@ class ModelPick(_Wrapped):
             self._push = push
         else:
             raise SystemExit(f"variants: pick model must be learned, sweep or push, got {model!r}")
+        if during not in ("all", "gain"):
+            raise SystemExit(f"variants: pick during must be all or gain, got {during!r}")
+        self.during = during
         self.done = 0
         base._plan = self._plan
 
@@ -235,7 +238,7 @@ class ModelPick(_Wrapped):
         scores = cands.scores
         best = int(np.argmax(scores))
         pred = None
-        if self.steps <= 0 or self.done < self.steps:
+        if (self.steps <= 0 or self.done < self.steps) and (self.during == "all" or b.active_proxy == "gain"):
             pool = ArbitratedOurs._top(scores, cands.starts_m, self.k)
             w1 = [emd_m(self.predict(current, b.carried(Sweep(cands.starts_m[i], cands.ends_m[i], b.width_m),
                                                         current, target)), target, b.solver) for i in pool]
@@ -373,7 +376,7 @@ def make(spec: str, base):
         return ArbitratedOurs(base, k=kw.get("k", 3), always=kw.get("always", False), kp=kw.get("kp"))
     if name == "pick":
         return ModelPick(base, k=kw.get("k", 10), steps=kw.get("steps", 3), model=kw.get("model", "learned"),
-                         weights=kw.get("weights"))
+                         weights=kw.get("weights"), during=kw.get("during", "all"))
     if name == "cost":
         return CostOurs(base, **kw)
     raise SystemExit(f"variants: unknown variant {name!r}")

@@ -12,6 +12,7 @@ name: lookahead
 ours:                     # as planner=ours, except:
   carry_through: false    # LOOKAHEAD's grading sweeps end where its chosen candidate ends (its behaviour since it exists)
   proxy: paper            # its candidates ranked by the paper's g(T, a), as since it exists (the gain is not measured with it)
+  model_pick: 0           # LOOKAHEAD chooses by its own sweep model (OURS's learned pick does not act inside it)
 n_candidates: 40          # OURS candidates kept, highest proxy score first
 n_excess_candidates: 10   # start ~ excess map, end ~ lack map (each also backed off)
 horizon: 1                # 1: greedy on the predicted EMD; 2: two-step receding horizon

@@ -1,9 +1,10 @@
 # OURS: the paper's OT next-best-sweep planner (Sec. III-E) with the paper's alpha_plus, alpha_minus,
-# L and delta_refine (Sec. IV-C), plus four measured extensions (benchmarks/RESULTS.md, "Planners"):
+# L and delta_refine (Sec. IV-C), plus measured extensions (benchmarks/RESULTS.md, "Planners"):
 # candidates also start further back along each sampled edge, sweeps are at least 3 cm long, the
 # transport map is solved between the excess and lack maps (same W1), and sweeps beside a wall run
 # parallel to it, and the early sweeps are scored by the transport they save (proxy=gain, until 65 % of
-# the material is in place, or until the W1 stalls; benchmarks/headroom/README.md).
+# the material is in place, or until the W1 stalls; benchmarks/headroom/README.md), and of the 10 best
+# candidates the one a learned sweep model predicts closest to the target runs (model_pick).
 # planner=ours_paper is the paper verbatim; proxy=paper restores the paper's score throughout.
 _target_: planners.OursPlanner
 name: ours
@@ -28,6 +29,6 @@ gain_overshoot: 0.0    # ... lambda: a push past the target along the sweep cost
 gain_overlap: 0.65     # ... gain only while less than this share of the material is in place, then paper (1: always)
 gain_stall_sweeps: 3   # ... and, for good, paper once the observed W1 fell by less than gain_stall_drop over this many sweeps (0: off)
 gain_stall_drop: 0.05  # ... that fraction
-model_pick: 0          # the learned pick: of this many best distinct-start candidates, run the one whose map the learned
+model_pick: 10         # the learned pick: of this many best distinct-start candidates, run the one whose map the learned
                        # sweep model predicts closest to the target (0: off; planners/learned_model.py, issue 25)
 model_weights: null    # ... the model's weight file (null: planners/models/sweep_mlp.npz)

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planners.push_model import push
 from tabletop.heightmap import HeightMap, Sweep
 
 __all__ = ["LearnedSweepModel", "features", "region", "DEFAULT_WEIGHTS", "N_FEATURES", "MARGIN_M"]
@@ -49,7 +50,11 @@ def region(heightmap: HeightMap, sweep: Sweep) -> np.ndarray:
     """Flat indices of the cells the model predicts: within :data:`MARGIN_M` of the patch, from a cell
     behind the start to :data:`MARGIN_M` beyond the end."""
     s, lat = sweep.patch_coordinates(heightmap.grid.centres_m())
-    res = heightmap.grid.resolution_m
+    return _region(s, lat, sweep, heightmap.grid.resolution_m)
+
+
+def _region(s: np.ndarray, lat: np.ndarray, sweep: Sweep, res: float) -> np.ndarray:
+    """:func:`region` from the cells' along-sweep and lateral coordinates ``s``, ``lat`` (metres)."""
     return np.flatnonzero((s >= -res) & (s <= sweep.length_m + MARGIN_M) & (np.abs(lat) <= sweep.width_m / 2 + MARGIN_M))
 
 
@@ -72,10 +77,10 @@ def features(heightmap: HeightMap, sweep: Sweep, cells: np.ndarray | None = None
     docstring), scaled to order one."""
     grid = heightmap.grid
     h = heightmap.heights_m
-    cells = region(heightmap, sweep) if cells is None else cells
     xy = grid.centres_m()
     s, lat = sweep.patch_coordinates(xy)
     L, w, res = sweep.length_m, sweep.width_m, grid.resolution_m
+    cells = _region(s, lat, sweep, res) if cells is None else cells
     in_p = sweep.in_patch(xy)
     hf = h.ravel()
     order = np.flatnonzero(in_p)
@@ -94,7 +99,6 @@ def features(heightmap: HeightMap, sweep: Sweep, cells: np.ndarray | None = None
     ds, dl = np.meshgrid(STENCIL * res, STENCIL * res, indexing="ij")
     pts = c[:, None, :] + ds.ravel()[None, :, None] * n + dl.ravel()[None, :, None] * t
     stencil = _bilinear(h, grid, pts)
-    from planners.push_model import push
     pushed = push(heightmap, sweep).heights_m.ravel()[cells]
     S = LENGTH_SCALE_M
     X = np.column_stack([

@@ -590,13 +590,17 @@ class OursPlanner(Planner):
         meta = {"score": float(scores[best]), "n_candidates": int(scores.size), **meta}
         return self.carried(Sweep(cands.starts_m[best], cands.ends_m[best], self.width_m, meta=meta), current, target)
 
-    def model_choice(self, cands: CandidateSet, current: HeightMap, target: HeightMap) -> tuple[int, float]:
+    def model_choice(self, cands: CandidateSet, current: HeightMap, target: HeightMap, k: int | None = None,
+                     predict=None) -> tuple[int, float]:
         """The learned pick (module docstring): ``(candidate index, its predicted W1 in mm)`` of least
-        predicted ``W1(h~_pred, h~_T)`` among the :attr:`model_pick` best distinct-start candidates."""
+        predicted ``W1(h~_pred, h~_T)`` among the ``k`` (default :attr:`model_pick`) best distinct-start
+        candidates, each map predicted by ``predict(current, sweep)`` (default the learned model's)."""
         from planners.ot import emd_m
-        pool = distinct_starts(np.argsort(-cands.scores, kind="stable"), cands.starts_m, self.model_pick)
-        w1 = [emd_m(self._model.predict(current, Sweep(cands.starts_m[i], cands.ends_m[i], self.width_m)), target,
-                    self.solver) for i in pool]
+        predict = self._model.predict if predict is None else predict
+        pool = distinct_starts(np.argsort(-cands.scores, kind="stable"), cands.starts_m,
+                               self.model_pick if k is None else k)
+        w1 = [emd_m(predict(current, Sweep(cands.starts_m[i], cands.ends_m[i], self.width_m)), target, self.solver)
+              for i in pool]
         k = int(np.argmin(w1))
         return pool[k], 1e3 * float(w1[k])
 

@@ -232,17 +232,14 @@ class ModelPick(_Wrapped):
 
     def _plan(self, current, target, rng):
         from planners.heightmap import Sweep
-        from planners.ot import emd_m
         b = self.base
         cands = b.candidate_set(current, target, rng)
         scores = cands.scores
         best = int(np.argmax(scores))
         pred = None
         if (self.steps <= 0 or self.done < self.steps) and (self.during == "all" or b.active_proxy == "gain"):
-            pool = ArbitratedOurs._top(scores, cands.starts_m, self.k)
-            w1 = [emd_m(self.predict(current, b.carried(Sweep(cands.starts_m[i], cands.ends_m[i], b.width_m),
-                                                        current, target)), target, b.solver) for i in pool]
-            best, pred = pool[int(np.argmin(w1))], float(min(w1)) * 1e3
+            best, pred = b.model_choice(cands, current, target, self.k,
+                                        lambda cur, sweep: self.predict(cur, b.carried(sweep, cur, target)))
         self.done += 1
         b.last_info = {"plan": cands.plan, "candidate_starts_m": cands.starts_m, "candidate_ends_m": cands.ends_m,
                        "scores": scores, "best": best}

@@ -29,6 +29,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from planners.push_model import push
 from tabletop.heightmap import HeightMap, Sweep
@@ -44,6 +45,21 @@ STENCIL = np.arange(-2, 3)
 N_FEATURES = 13 + STENCIL.size ** 2
 #: features are scaled to order one: lengths in decimetres, heights in centimetres, loads in 10 cm^2
 LENGTH_SCALE_M, HEIGHT_SCALE_M, LOAD_SCALE_M2 = 0.1, 0.01, 1e-3
+
+_BLAS: ThreadpoolController | None = None
+
+
+def _one_blas_thread():
+    """A context in which numpy's BLAS runs on the calling thread only.
+
+    The network's products are small (a few hundred rows by 64): on two threads OpenBLAS's workers
+    spin after each one and take the cores from the simulator's kernels that follow. One thread gives
+    the same values (no product is split along its inner dimension).
+    """
+    global _BLAS
+    if _BLAS is None:
+        _BLAS = ThreadpoolController()
+    return _BLAS.limit(limits=1, user_api="blas")
 
 
 def region(heightmap: HeightMap, sweep: Sweep) -> np.ndarray:
@@ -138,10 +154,11 @@ class LearnedSweepModel:
         """The network's output for scaled inputs ``X`` (``(n, N_FEATURES)``): ``dh / HEIGHT_SCALE_M``."""
         p = self.params
         z = (X - p["mean"]) / p["std"]
-        for k in range(self.n_layers):
-            z = z @ p[f"W{k}"] + p[f"b{k}"]
-            if k + 1 < self.n_layers:
-                z = np.tanh(z)
+        with _one_blas_thread():
+            for k in range(self.n_layers):
+                z = z @ p[f"W{k}"] + p[f"b{k}"]
+                if k + 1 < self.n_layers:
+                    z = np.tanh(z)
         return z[:, 0]
 
     def predict(self, heightmap: HeightMap, sweep: Sweep) -> HeightMap:

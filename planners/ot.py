@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -176,13 +177,15 @@ def transport_plan(
     if PLAN_MEMO_SIZE > 0 and resolved in _MEMO_SOLVERS:
         key = (resolved, mode, float(clarabel_threshold), int(num_iter_max), source.grid,
                source.heights_m.tobytes(), target.heights_m.tobytes())
-        for k, plan in _plan_memo:
-            if k == key:
-                return _copy_plan(plan)
+        with _memo_lock:
+            for k, plan in _plan_memo:
+                if k == key:
+                    return _copy_plan(plan)
     plan = _transport_plan(source, target, solver, mode, clarabel_threshold, num_iter_max)
     if key is not None:
-        _plan_memo.insert(0, (key, _copy_plan(plan)))
-        del _plan_memo[PLAN_MEMO_SIZE:]
+        with _memo_lock:
+            _plan_memo.insert(0, (key, _copy_plan(plan)))
+            del _plan_memo[PLAN_MEMO_SIZE:]
     return plan
 
 
@@ -190,6 +193,7 @@ def transport_plan(
 PLAN_MEMO_SIZE = 2
 _MEMO_SOLVERS = ("pot", "stencil", "stencil32")  # same input, same plan (single-threaded, no randomness)
 _plan_memo: list = []
+_memo_lock = threading.Lock()  # the planner solves several problems at once (OursPlanner.model_choice)
 
 
 def _copy_plan(plan: TransportPlan) -> TransportPlan:

@@ -77,6 +77,7 @@ target: ``argmin_a W1(h~_pred(a), h~_T)``. The proxy proposes, the model chooses
 from __future__ import annotations
 
 import hashlib
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -200,6 +201,20 @@ def _gain_dense(starts_m, ends_m, width_m, src_xy_m, tgt_xy_m, mass, alpha_plus=
         proj = n[:, None, 0] * edge[None, :, 0] + n[:, None, 1] * edge[None, :, 1]
         gain = gain + alpha_minus * np.minimum(proj - d, 0.0)
     return np.einsum("ce,e->c", inside * gain, mass)
+
+
+_THREADS: tuple[int, object] | None = None
+
+
+def _solver_threads():
+    """A thread pool with one worker per core this process may use (made again after a fork)."""
+    global _THREADS
+    if _THREADS is None or _THREADS[0] != os.getpid():
+        from concurrent.futures import ThreadPoolExecutor
+
+        _THREADS = (os.getpid(), ThreadPoolExecutor(max_workers=len(os.sched_getaffinity(0)),
+                                                    thread_name_prefix="sandsim-w1"))
+    return _THREADS[1]
 
 
 def distinct_starts(order: np.ndarray, starts_m: np.ndarray, k: int) -> list[int]:
@@ -599,8 +614,9 @@ class OursPlanner(Planner):
         predict = self._model.predict if predict is None else predict
         pool = distinct_starts(np.argsort(-cands.scores, kind="stable"), cands.starts_m,
                                self.model_pick if k is None else k)
-        w1 = [emd_m(predict(current, Sweep(cands.starts_m[i], cands.ends_m[i], self.width_m)), target, self.solver)
-              for i in pool]
+        maps = [predict(current, Sweep(cands.starts_m[i], cands.ends_m[i], self.width_m)) for i in pool]
+        # the k exact W1 solves are independent (POT's solver runs without the GIL): on all cores at once
+        w1 = list(_solver_threads().map(lambda m: emd_m(m, target, self.solver), maps))
         k = int(np.argmin(w1))
         return pool[k], 1e3 * float(w1[k])
 

@@ -90,8 +90,11 @@ def test_bad_weights_and_data_are_refused(tmp_path, capsys):
 
 @pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason="no shipped weights")
 def test_shipped_model_carries_material_along_the_sweep():
+    from threadpoolctl import threadpool_info
     hm, s = blob(0.2, 0.25), Sweep((0.1, 0.25), (0.35, 0.25), 0.07)
+    blas = [p["num_threads"] for p in threadpool_info()]
     after = LearnedSweepModel().predict(hm, s)
+    assert [p["num_threads"] for p in threadpool_info()] == blas   # one BLAS thread inside, restored after
     x, _ = GRID.axes_m()
     centroid = lambda m: float((m.heights_m.sum(1) * x).sum() / m.heights_m.sum())  # noqa: E731
     assert centroid(after) > centroid(hm) + 0.02
@@ -114,7 +117,7 @@ def test_ours_learned_pick_runs_the_candidate_of_least_predicted_w1(tmp_path):
                 target) for i in pool]
     assert info["best"] == pool[int(np.argmin(w1))]
     assert np.allclose(sweep.start_m, info["candidate_starts_m"][info["best"]])
-    assert sweep.meta["predicted_emd_mm"] == pytest.approx(1e3 * min(w1))
+    assert sweep.meta["predicted_emd_mm"] == 1e3 * min(w1)   # the pick's threaded solves: the same bits
     again = OursPlanner(model_pick=4, model_weights=str(out), proxy="gain", back_offsets_m=(0.0, 0.04))
     assert np.array_equal(again(current, target, np.random.default_rng(0)).end_m, sweep.end_m)   # per seed
 

@@ -71,7 +71,11 @@ best-scoring candidates of distinct starts under the active proxy (the best leng
 ``k`` best (edge, back-off) pairs, :func:`distinct_starts`), the planner runs the one whose map after
 the sweep, predicted by the learned sweep model (:class:`planners.learned_model.LearnedSweepModel`,
 a small network trained on simulated transitions, never given the material), is closest to the
-target: ``argmin_a W1(h~_pred(a), h~_T)``. The proxy proposes, the model chooses.
+target: ``argmin_a W1(h~_pred(a), h~_T)``. The proxy proposes, the model chooses. With a margin
+``m = model_margin > 0`` the model overrules the proxy's own best candidate ``a_0`` only where it
+predicts a clear gain, ``W1(h~_pred(a*)) < (1 - m) W1(h~_pred(a_0))``: late in an episode the
+candidates' outcomes differ by about what a re-run of the same sweep varies (the headroom record's
+jitter study), and there the proxy's choice stands.
 """
 
 from __future__ import annotations
@@ -310,6 +314,8 @@ class OursPlanner(Planner):
         model_pick: the learned pick (module docstring): the number ``k`` of distinct-start candidates
             whose outcomes the learned sweep model predicts, the closest to the target by predicted W1
             run; ``0`` (default, the paper): off. Off while the sweeps grade (``+task=level``).
+        model_margin: the relative margin ``m`` by which the model's choice must be predicted closer
+            than the proxy's own best candidate to run instead of it (module docstring); ``0``: any.
         model_weights: the learned model's weight file (``None``: the shipped
             :data:`planners.learned_model.DEFAULT_WEIGHTS`).
     """
@@ -319,14 +325,15 @@ class OursPlanner(Planner):
     #: the wall rule came later (issue 25): a stored run without it ran with it off
     added_settings = ((("along_walls_m",), 0.0), (("wall_clearance_m",), 0.002), (("proxy",), "paper"),
                       (("gain_overshoot",), 0.0), (("gain_overlap",), 1.0),
-                      (("gain_stall_sweeps",), 0), (("gain_stall_drop",), 0.05), (("model_pick",), 0))
+                      (("gain_stall_sweeps",), 0), (("gain_stall_drop",), 0.05), (("model_pick",), 0),
+                      (("model_margin",), 0.0))
     #: the settings that act only while the sweeps grade (``+task=level``): on a shaping task they
     #: cannot change the result (:meth:`result_irrelevant_keys`)
     GRADING_ONLY = ("alpha_minus_grade", "carry_through", "carry_margin_m")
     #: the settings that act only on a shaping task: the wall rule and the gain proxy are off while the
     #: sweeps grade
     SHAPING_ONLY = ("along_walls_m", "wall_clearance_m", "proxy", "gain_overshoot", "gain_overlap",
-                    "gain_stall_sweeps", "gain_stall_drop", "model_pick", "model_weights")
+                    "gain_stall_sweeps", "gain_stall_drop", "model_pick", "model_weights", "model_margin")
     #: the settings that act only with ``proxy="gain"``
     GAIN_ONLY = ("gain_overshoot", "gain_overlap", "gain_stall_sweeps", "gain_stall_drop")
 
@@ -336,11 +343,16 @@ class OursPlanner(Planner):
                  carry_through: bool = True, carry_margin_m: float = 0.02, along_walls_m: float = 0.0,
                  wall_clearance_m: float = 0.002, proxy: str = "paper",
                  gain_overlap: float = 1.0, gain_overshoot: float = 0.0, gain_stall_sweeps: int = 0,
-                 gain_stall_drop: float = 0.05, model_pick: int = 0, model_weights: str | None = None, **kw):
+                 gain_stall_drop: float = 0.05, model_pick: int = 0, model_weights: str | None = None,
+                 model_margin: float = 0.0, **kw):
         super().__init__(**kw)
         if isinstance(model_pick, bool) or not isinstance(model_pick, (int, np.integer)) or model_pick < 0:
             raise ValueError(f"planner.model_pick must be a whole number of candidates >= 0 (0: off), got {model_pick!r}")
         self.model_pick = int(model_pick)
+        if isinstance(model_margin, bool) or not isinstance(model_margin, (int, float)) \
+                or not 0 <= model_margin < 1:
+            raise ValueError(f"planner.model_margin must be a fraction in [0, 1), got {model_margin!r}")
+        self.model_margin = float(model_margin)
         self.model_weights = None if model_weights is None else str(model_weights)
         self._model = None
         if self.model_pick:
@@ -428,7 +440,7 @@ class OursPlanner(Planner):
     def without_inert(cls, node: dict) -> dict:
         """``node`` (an OURS config node, changed in place) without :attr:`GAIN_ONLY` when its ``proxy``
         is ``paper``, without ``gain_stall_drop`` when ``gain_stall_sweeps`` is 0, and without
-        ``model_weights`` when ``model_pick`` is 0."""
+        ``model_weights`` and ``model_margin`` when ``model_pick`` is 0."""
         if node.get("proxy", "paper") == "paper":
             for key in cls.GAIN_ONLY:
                 node.pop(key, None)
@@ -436,6 +448,7 @@ class OursPlanner(Planner):
             node.pop("gain_stall_drop", None)
         if node.get("model_pick", 0) == 0:
             node.pop("model_weights", None)
+            node.pop("model_margin", None)
         return node
 
     @property
@@ -606,10 +619,12 @@ class OursPlanner(Planner):
         return self.carried(Sweep(cands.starts_m[best], cands.ends_m[best], self.width_m, meta=meta), current, target)
 
     def model_choice(self, cands: CandidateSet, current: HeightMap, target: HeightMap, k: int | None = None,
-                     predict=None) -> tuple[int, float]:
+                     predict=None, margin: float | None = None) -> tuple[int, float]:
         """The learned pick (module docstring): ``(candidate index, its predicted W1 in mm)`` of least
         predicted ``W1(h~_pred, h~_T)`` among the ``k`` (default :attr:`model_pick`) best distinct-start
-        candidates, each map predicted by ``predict(current, sweep)`` (default the learned model's)."""
+        candidates, each map predicted by ``predict(current, sweep)`` (default the learned model's);
+        the proxy's best instead unless that W1 is below ``1 - margin`` (default :attr:`model_margin`)
+        times the proxy's best's."""
         from planners.ot import emd_m
         predict = self._model.predict if predict is None else predict
         pool = distinct_starts(np.argsort(-cands.scores, kind="stable"), cands.starts_m,
@@ -618,6 +633,8 @@ class OursPlanner(Planner):
         # the k exact W1 solves are independent (POT's solver runs without the GIL): on all cores at once
         w1 = list(_solver_threads().map(lambda m: emd_m(m, target, self.solver), maps))
         k = int(np.argmin(w1))
+        if not w1[k] < (1.0 - (self.model_margin if margin is None else margin)) * w1[0]:
+            k = 0
         return pool[k], 1e3 * float(w1[k])
 
     def carried(self, sweep: Sweep, current: HeightMap, target: HeightMap) -> Sweep:

@@ -131,3 +131,28 @@ def test_ours_learned_pick_options_are_checked(tmp_path):
     with pytest.raises(ValueError, match="planner.model_weights: .*no weight file"):
         OursPlanner(model_pick=3, model_weights=str(tmp_path / "none.npz"))
     assert OursPlanner(model_pick=0, model_weights=str(tmp_path / "none.npz"))._model is None   # off: not read
+    for bad in (-0.1, 1.0, float("nan"), float("inf"), True, "0.1"):
+        with pytest.raises(ValueError, match=r"planner.model_margin must be a fraction in \[0, 1\)"):
+            OursPlanner(model_pick=3, model_margin=bad)
+
+
+def test_ours_learned_pick_margin_keeps_the_proxys_choice_unless_the_model_sees_a_clear_gain():
+    from planners import OursPlanner, emd_m
+    from planners.ours import distinct_starts
+    current = blob(0.2, 0.25)
+    target = HeightMap(blob(0.15, 0.15).heights_m + blob(0.35, 0.35).heights_m, GRID)
+    target = target.with_heights(target.heights_m * current.heights_m.sum() / target.heights_m.sum())
+    kw = dict(model_pick=6, proxy="gain", back_offsets_m=(0.0, 0.04))
+    free = OursPlanner(**kw)
+    free(current, target, np.random.default_rng(0))
+    info = free.last_info
+    pool = distinct_starts(np.argsort(-info["scores"], kind="stable"), info["candidate_starts_m"], 6)
+    model = LearnedSweepModel()
+    w1 = [emd_m(model.predict(current, Sweep(info["candidate_starts_m"][i], info["candidate_ends_m"][i], 0.07)),
+                target) for i in pool]
+    assert info["best"] == pool[int(np.argmin(w1))] != pool[0]   # the model overrules the proxy here
+    gain = 1 - min(w1) / w1[0]                                    # by this predicted fraction
+    for margin, expect in ((0.5 * gain, pool[int(np.argmin(w1))]), (min(1.5 * gain, 0.99), pool[0])):
+        planner = OursPlanner(model_margin=margin, **kw)
+        planner(current, target, np.random.default_rng(0))
+        assert planner.last_info["best"] == expect

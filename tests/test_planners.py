@@ -341,7 +341,7 @@ def test_a_planner_declares_its_task_and_what_of_its_config_decides_a_result():
     assert not p.grading and p.blade_for is None
     assert Planner.result_irrelevant_keys(False) == () and OursPlanner.result_irrelevant_keys(True) == (
         ("along_walls_m",), ("wall_clearance_m",), ("proxy",), ("gain_overshoot",), ("gain_overlap",),
-        ("gain_stall_sweeps",), ("gain_stall_drop",), ("model_pick",), ("model_weights",))
+        ("gain_stall_sweeps",), ("gain_stall_drop",), ("model_pick",), ("model_weights",), ("model_margin",))
     assert OursPlanner.result_irrelevant_keys(False) == (("alpha_minus_grade",), ("carry_through",),
                                                          ("carry_margin_m",))
     node = {"_target_": "planners.OursPlanner", "solver": "auto"}

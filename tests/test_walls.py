@@ -128,7 +128,8 @@ def test_the_overrides_that_re_run_a_run_stored_before_the_wall_settings():
                                           "planner.along_walls_m=0.0", "planner.wall_clearance_m=0.002",
                                           'planner.proxy="paper"', "planner.gain_overshoot=0.0",
                                           "planner.gain_overlap=1.0", "planner.gain_stall_sweeps=0",
-                                          "planner.gain_stall_drop=0.05", "planner.model_pick=0"]
+                                          "planner.gain_stall_drop=0.05", "planner.model_pick=0",
+                                          "planner.model_margin=0.0"]
     flat_lookahead = {"planner": {"_target_": "planners.LookaheadPlanner", "alpha_plus": 1.0, "n_samples": 10}}
     assert reproducing_overrides(flat_lookahead) == ["planner.ours.along_walls_m=0.0",
                                                      "planner.ours.wall_clearance_m=0.002",
@@ -136,10 +137,10 @@ def test_the_overrides_that_re_run_a_run_stored_before_the_wall_settings():
                                                      "planner.ours.gain_overlap=1.0",
                                                      "planner.ours.gain_stall_sweeps=0",
                                                      "planner.ours.gain_stall_drop=0.05",
-                                                     "planner.ours.model_pick=0"]
+                                                     "planner.ours.model_pick=0", "planner.ours.model_margin=0.0"]
     new = {"planner": {"_target_": "planners.OursPlanner", "along_walls_m": 0.03, "wall_clearance_m": 0.002,
                        "proxy": "paper", "gain_overshoot": 0.0, "gain_overlap": 1.0, "gain_stall_sweeps": 0,
-                       "gain_stall_drop": 0.05, "model_pick": 0},
+                       "gain_stall_drop": 0.05, "model_pick": 0, "model_margin": 0.0},
            "backend": {"spatula": {"wall_clearance_m": 0.002, "wall_face_clearance_m": None}}}
     assert reproducing_overrides(new) == []
     assert reproducing_overrides({"planner": {"_target_": "planners.MaxOTPlanner"}, "backend": {}}) == []

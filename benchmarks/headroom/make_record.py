@@ -79,6 +79,7 @@ def table(eval_dir: Path, record_ring: dict | None = None) -> tuple[str, list[di
         label = f"{task} from {rs[0]['init']}" + (f", {rs[0]['material']}" if rs[0]["material"] != "sand" else "") \
             + (" (no wall rule)" if "norule" in name else "") + (" (gain proxy)" if name.startswith("gain") else "") \
             + (" (learned pick)" if name.startswith("pick") else "") \
+            + (" (learned pick, margin)" if name.startswith("margin") else "") \
             + (" (Table II grid)" if name.endswith("table2") else "")
         lines.append(f"| {label} | {rs[0]['planner']} | {len(rs)} | {np.median(mine):.2f} | "
                      f"{np.median(base[ok]) if ok.any() else float('nan'):.2f} | {100 * change:+.1f} % | "

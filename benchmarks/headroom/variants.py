@@ -249,6 +249,81 @@ class ModelPick(_Wrapped):
         return b.carried(Sweep(cands.starts_m[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
 
 
+class RingPick(_Wrapped):
+    """OURS with the learned pick also offered sweeps out of the outer cell ring: ``n`` more edges of
+    the transport map sampled by mass among those whose source cell touches a wall (made into
+    candidates as OURS's own: every ``delta_refine_m`` along, every back-off, the wall rule), and the
+    ``r`` best-scoring distinct starts among the candidates that start within one cell of a wall added
+    to the model's pool of the ``k`` best; the model's choice runs where its predicted W1 is below
+    ``1 - margin`` times the proxy's best's (``margin``: the planner's ``model_margin`` unless given)."""
+
+    def __init__(self, base, n=10, r=3, k=None, margin=None):
+        if base._model is None:
+            raise SystemExit("variants: ring needs planner.model_pick > 0")
+        self.base, self.n, self.r = base, int(n), int(r)
+        self.k = base.model_pick if k is None else int(k)
+        self.margin = base.model_margin if margin is None else float(margin)
+        self._candidates = base.candidates
+        base.candidates = self.candidates
+        base._plan = self._plan
+
+    def candidates(self, plan, delta_min, rng, workspace_m=None):
+        b = self.base
+        starts, ends = self._candidates(plan, delta_min, rng, workspace_m)
+        if self.n <= 0 or workspace_m is None:
+            return starts, ends
+        x0, x1, y0, y1 = workspace_m
+        res = self._res
+        xy = plan.src_xy_m
+        gap = np.minimum.reduce([xy[:, 0] - x0, x1 - xy[:, 0], xy[:, 1] - y0, y1 - xy[:, 1]])
+        lengths = plan.edge_lengths_m
+        ring = np.flatnonzero((gap < res) & (lengths >= delta_min))
+        if ring.size == 0:
+            return starts, ends
+        p = plan.mass[ring] / plan.mass[ring].sum()
+        picked = ring[rng.choice(ring.size, size=self.n, p=p)]
+        s2, e2 = [], []
+        for i in picked:
+            a, c, length = plan.src_xy_m[i], plan.tgt_xy_m[i], lengths[i]
+            d = np.arange(b.delta_refine_m, length, b.delta_refine_m)
+            d = np.append(d[(d >= delta_min) & (d < length - 1e-9)], length)
+            u = (c - a) / length
+            for back in b.back_offsets(a, u, workspace_m):
+                s2.append(np.broadcast_to(a - back * u, (d.size, 2)))
+                e2.append(a + d[:, None] * u)
+        s2, e2 = b.along_walls(np.concatenate(s2), np.concatenate(e2), workspace_m)
+        return np.concatenate([starts, s2]), np.concatenate([ends, e2])
+
+    def _plan(self, current, target, rng):
+        from planners.heightmap import Sweep
+        from planners.ot import emd_m
+        from planners.ours import _solver_threads, distinct_starts
+        b = self.base
+        self._res = current.resolution_m
+        cands = b.candidate_set(current, target, rng)
+        scores = cands.scores
+        order = np.argsort(-scores, kind="stable")
+        pool = distinct_starts(order, cands.starts_m, self.k)
+        x0, x1, y0, y1 = b.workspace_for(current)
+        st = cands.starts_m
+        gap = np.minimum.reduce([st[:, 0] - x0, x1 - st[:, 0], st[:, 1] - y0, y1 - st[:, 1]])
+        at_wall = order[gap[order] < current.resolution_m + b.width_m / 2]
+        for i in distinct_starts(at_wall, st, self.r):
+            if i not in pool:
+                pool.append(i)
+        maps = [b._model.predict(current, Sweep(st[i], cands.ends_m[i], b.width_m)) for i in pool]
+        w1 = list(_solver_threads().map(lambda m: emd_m(m, target, b.solver), maps))
+        j = int(np.argmin(w1))
+        if not w1[j] < (1.0 - self.margin) * w1[0]:
+            j = 0
+        best = pool[j]
+        b.last_info = {"plan": cands.plan, "candidate_starts_m": st, "candidate_ends_m": cands.ends_m,
+                       "scores": scores, "best": best}
+        meta = {"score": float(scores[best]), "n_candidates": int(scores.size), "predicted_emd_mm": 1e3 * w1[j],
+                "ring_pick": bool(j >= min(self.k, len(pool)) or gap[best] < current.resolution_m + b.width_m / 2)}
+        return b.carried(Sweep(st[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
+
+
 class RatioHandover(_Wrapped):
     """OURS whose gain proxy also gives way to the paper's once the observed W1 has fallen to ``r``
     times the W1 of the episode's first planning step (the first call, or the first after the
@@ -374,6 +449,8 @@ def make(spec: str, base):
     if name == "pick":
         return ModelPick(base, k=kw.get("k", 10), steps=kw.get("steps", 3), model=kw.get("model", "learned"),
                          weights=kw.get("weights"), during=kw.get("during", "all"))
+    if name == "ring":
+        return RingPick(base, n=kw.get("n", 10), r=kw.get("r", 3), k=kw.get("k"), margin=kw.get("margin"))
     if name == "cost":
         return CostOurs(base, **kw)
     raise SystemExit(f"variants: unknown variant {name!r}")

@@ -32,3 +32,4 @@ gain_stall_drop: 0.05  # ... that fraction
 model_pick: 10         # the learned pick: of this many best distinct-start candidates, run the one whose map the learned
                        # sweep model predicts closest to the target (0: off; planners/learned_model.py, issue 25)
 model_weights: null    # ... the model's weight file (null: planners/models/sweep_mlp.npz)
+model_margin: 0.0      # ... the model overrules the proxy's best only where it predicts a W1 this fraction lower (0: any)

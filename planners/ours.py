@@ -572,8 +572,15 @@ class OursPlanner(Planner):
                 f"every remaining transport edge is shorter than delta_min = {delta_min} m: no sweep helps")
         p = plan.mass[nontrivial] / plan.mass[nontrivial].sum()
         picked = nontrivial[rng.choice(nontrivial.size, size=self.n_samples, p=p)]
+        return self.edge_sweeps(plan, picked, delta_min, workspace_m)
+
+    def edge_sweeps(self, plan, edges, delta_min: float, workspace_m=None) -> tuple[np.ndarray, np.ndarray]:
+        """The candidates ``(starts (C, 2), ends (C, 2))`` of the transport ``edges`` (indices into
+        ``plan``): for each, the sweep from its source along it, ending every ``delta_refine_m`` from
+        ``delta_min`` on and at its target, from every back-off of the start, the wall rule applied."""
+        lengths = plan.edge_lengths_m
         starts, ends = [], []
-        for k in picked:
+        for k in edges:
             x0, x1, length = plan.src_xy_m[k], plan.tgt_xy_m[k], lengths[k]
             d = np.arange(self.delta_refine_m, length, self.delta_refine_m)
             d = np.append(d[(d >= delta_min - LENGTH_TOL_M) & (d < length - LENGTH_TOL_M)], length)
@@ -619,16 +626,17 @@ class OursPlanner(Planner):
         return self.carried(Sweep(cands.starts_m[best], cands.ends_m[best], self.width_m, meta=meta), current, target)
 
     def model_choice(self, cands: CandidateSet, current: HeightMap, target: HeightMap, k: int | None = None,
-                     predict=None, margin: float | None = None) -> tuple[int, float]:
+                     predict=None, margin: float | None = None, pool: list[int] | None = None) -> tuple[int, float]:
         """The learned pick (module docstring): ``(candidate index, its predicted W1 in mm)`` of least
         predicted ``W1(h~_pred, h~_T)`` among the ``k`` (default :attr:`model_pick`) best distinct-start
         candidates, each map predicted by ``predict(current, sweep)`` (default the learned model's);
         the proxy's best instead unless that W1 is below ``1 - margin`` (default :attr:`model_margin`)
-        times the proxy's best's."""
+        times the proxy's best's. ``pool``: the candidates to choose from instead (the proxy's best first)."""
         from planners.ot import emd_m
         predict = self._model.predict if predict is None else predict
-        pool = distinct_starts(np.argsort(-cands.scores, kind="stable"), cands.starts_m,
-                               self.model_pick if k is None else k)
+        if pool is None:
+            pool = distinct_starts(np.argsort(-cands.scores, kind="stable"), cands.starts_m,
+                                   self.model_pick if k is None else k)
         maps = [predict(current, Sweep(cands.starts_m[i], cands.ends_m[i], self.width_m)) for i in pool]
         # the k exact W1 solves are independent (POT's solver runs without the GIL): on all cores at once
         w1 = list(_solver_threads().map(lambda m: emd_m(m, target, self.solver), maps))

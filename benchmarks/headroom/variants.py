@@ -281,23 +281,12 @@ class RingPick(_Wrapped):
         if ring.size == 0:
             return starts, ends
         p = plan.mass[ring] / plan.mass[ring].sum()
-        picked = ring[rng.choice(ring.size, size=self.n, p=p)]
-        s2, e2 = [], []
-        for i in picked:
-            a, c, length = plan.src_xy_m[i], plan.tgt_xy_m[i], lengths[i]
-            d = np.arange(b.delta_refine_m, length, b.delta_refine_m)
-            d = np.append(d[(d >= delta_min) & (d < length - 1e-9)], length)
-            u = (c - a) / length
-            for back in b.back_offsets(a, u, workspace_m):
-                s2.append(np.broadcast_to(a - back * u, (d.size, 2)))
-                e2.append(a + d[:, None] * u)
-        s2, e2 = b.along_walls(np.concatenate(s2), np.concatenate(e2), workspace_m)
+        s2, e2 = b.edge_sweeps(plan, ring[rng.choice(ring.size, size=self.n, p=p)], delta_min, workspace_m)
         return np.concatenate([starts, s2]), np.concatenate([ends, e2])
 
     def _plan(self, current, target, rng):
         from planners.heightmap import Sweep
-        from planners.ot import emd_m
-        from planners.ours import _solver_threads, distinct_starts
+        from planners.ours import distinct_starts
         b = self.base
         self._res = current.resolution_m
         cands = b.candidate_set(current, target, rng)
@@ -311,15 +300,11 @@ class RingPick(_Wrapped):
         for i in distinct_starts(at_wall, st, self.r):
             if i not in pool:
                 pool.append(i)
-        maps = [b._model.predict(current, Sweep(st[i], cands.ends_m[i], b.width_m)) for i in pool]
-        w1 = list(_solver_threads().map(lambda m: emd_m(m, target, b.solver), maps))
-        j = int(np.argmin(w1))
-        if not w1[j] < (1.0 - self.margin) * w1[0]:
-            j = 0
-        best = pool[j]
+        best, pred = b.model_choice(cands, current, target, margin=self.margin, pool=pool)
+        j = pool.index(best)
         b.last_info = {"plan": cands.plan, "candidate_starts_m": st, "candidate_ends_m": cands.ends_m,
                        "scores": scores, "best": best}
-        meta = {"score": float(scores[best]), "n_candidates": int(scores.size), "predicted_emd_mm": 1e3 * w1[j],
+        meta = {"score": float(scores[best]), "n_candidates": int(scores.size), "predicted_emd_mm": pred,
                 "ring_pick": bool(j >= min(self.k, len(pool)) or gap[best] < current.resolution_m + b.width_m / 2)}
         return b.carried(Sweep(st[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
 

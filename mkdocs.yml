@@ -95,6 +95,7 @@ nav:
       - "Headroom: the stall rule, tuning": benchmarks/headroom/h26_tuning.md
       - "Headroom: the shipped default, held out": benchmarks/headroom/h26_eval.md
       - "Headroom: the learned pick, held out": benchmarks/headroom/h28_eval.md
+      - "Headroom: the pick's margin, held out": benchmarks/headroom/h29_eval.md
   - API reference:
       - planners: api/planners.md
       - sandsim.envs: api/envs.md

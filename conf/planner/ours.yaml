@@ -4,7 +4,8 @@
 # transport map is solved between the excess and lack maps (same W1), and sweeps beside a wall run
 # parallel to it, and the early sweeps are scored by the transport they save (proxy=gain, until 65 % of
 # the material is in place, or until the W1 stalls; benchmarks/headroom/README.md), and of the 10 best
-# candidates the one a learned sweep model predicts closest to the target runs (model_pick).
+# candidates the one a learned sweep model predicts closest to the target runs (model_pick), where it
+# predicts a W1 at least 2 % below the proxy's best's (model_margin).
 # planner=ours_paper is the paper verbatim; proxy=paper restores the paper's score throughout.
 _target_: planners.OursPlanner
 name: ours
@@ -32,4 +33,4 @@ gain_stall_drop: 0.05  # ... that fraction
 model_pick: 10         # the learned pick: of this many best distinct-start candidates, run the one whose map the learned
                        # sweep model predicts closest to the target (0: off; planners/learned_model.py, issue 25)
 model_weights: null    # ... the model's weight file (null: planners/models/sweep_mlp.npz)
-model_margin: 0.0      # ... the model overrules the proxy's best only where it predicts a W1 this fraction lower (0: any)
+model_margin: 0.02     # ... the model overrules the proxy's best only where it predicts a W1 this fraction lower (0: any)

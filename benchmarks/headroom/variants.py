@@ -309,6 +309,39 @@ class RingPick(_Wrapped):
         return b.carried(Sweep(st[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
 
 
+class EndOffWall(_Wrapped):
+    """OURS (with its learned pick, if on) without the candidates that start and end within ``m`` of a
+    wall where the target holds nothing within ``m`` of the end (the sweeps that fill the outer cells
+    on gather from uniform, session h29's traces); all kept where that would leave none."""
+
+    def __init__(self, base, m=0.06):
+        self.base, self.m = base, float(m)
+        base._plan = self._plan
+
+    def _plan(self, current, target, rng):
+        from dataclasses import replace
+
+        from planners.heightmap import Sweep
+        b = self.base
+        cands = b.candidate_set(current, target, rng)
+        x0, x1, y0, y1 = b.workspace_for(current)
+        gap = lambda p: np.minimum.reduce([p[:, 0] - x0, x1 - p[:, 0], p[:, 1] - y0, y1 - p[:, 1]])  # noqa: E731
+        full = target.centres_m()[target.heights_m.ravel() > 0]
+        near_target = np.array([bool(np.any(np.linalg.norm(full - e, axis=1) <= self.m)) for e in cands.ends_m])
+        bad = (gap(cands.starts_m) <= self.m) & (gap(cands.ends_m) <= self.m) & ~near_target
+        if bad.all():
+            bad[:] = False
+        scores = np.where(bad, -np.inf, cands.scores)
+        kept = replace(cands, scores=scores)
+        best, meta = int(np.argmax(scores)), {}
+        if b._model is not None:
+            best, meta["predicted_emd_mm"] = b.model_choice(kept, current, target)
+        b.last_info = {"plan": cands.plan, "candidate_starts_m": cands.starts_m, "candidate_ends_m": cands.ends_m,
+                       "scores": scores, "best": best}
+        meta.update(score=float(scores[best]), n_candidates=int(scores.size), dropped=int(bad.sum()))
+        return b.carried(Sweep(cands.starts_m[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
+
+
 class RatioHandover(_Wrapped):
     """OURS whose gain proxy also gives way to the paper's once the observed W1 has fallen to ``r``
     times the W1 of the episode's first planning step (the first call, or the first after the
@@ -434,6 +467,8 @@ def make(spec: str, base):
     if name == "pick":
         return ModelPick(base, k=kw.get("k", 10), steps=kw.get("steps", 3), model=kw.get("model", "learned"),
                          weights=kw.get("weights"), during=kw.get("during", "all"))
+    if name == "endwall":
+        return EndOffWall(base, m=kw.get("m", 0.06))
     if name == "ring":
         return RingPick(base, n=kw.get("n", 10), r=kw.get("r", 3), k=kw.get("k"), margin=kw.get("margin"))
     if name == "cost":

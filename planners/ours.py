@@ -93,8 +93,7 @@ from planners.push_model import grade_with_rest
 from planners.walls import along_walls
 
 __all__ = ["OursPlanner", "CandidateSet", "score_sweeps", "distinct_starts", "PROXIES", "DENSE_SCORE_MAX_PAIRS",
-           "CARRY_STEPS_MAX",
-           "ALONG_WALL_COS"]
+           "CARRY_STEPS_MAX", "ALONG_WALL_COS"]
 
 #: The wall rule (``along_walls_m``) turns a sweep that runs within ``arccos(0.8)`` = 37 deg of a
 #: wall's direction (tuned on gather from uniform, seeds 10-15: 0.9 and 0.7 were tried).
@@ -620,6 +619,14 @@ class OursPlanner(Planner):
         meta = {}
         if self._model is not None and not self.grading:
             best, meta["predicted_emd_mm"] = self.model_choice(cands, current, target)
+        return self.chosen(cands, best, current, target, **meta)
+
+    def chosen(self, cands: CandidateSet, best: int, current: HeightMap, target: HeightMap, scores=None,
+               **meta) -> Sweep:
+        """The sweep of candidate ``best`` as this planner runs it (:meth:`carried`), its ``meta`` the
+        candidate's score (of ``scores``, default ``cands.scores``), the number of candidates and
+        ``meta``; :attr:`last_info` records the step's candidates."""
+        scores = cands.scores if scores is None else scores
         self.last_info = {"plan": cands.plan, "candidate_starts_m": cands.starts_m, "candidate_ends_m": cands.ends_m,
                           "scores": scores, "best": best}
         meta = {"score": float(scores[best]), "n_candidates": int(scores.size), **meta}

@@ -183,10 +183,7 @@ class ArbitratedOurs(_Wrapped):
             w1 = [emd_m(push(current, Sweep(cands.starts_m[i], cands.ends_m[i], b.width_m)), target, b.solver)
                   for i in pool]
             best = pool[int(np.argmin(w1))]
-        b.last_info = {"plan": cands.plan, "candidate_starts_m": cands.starts_m, "candidate_ends_m": cands.ends_m,
-                       "scores": scores, "best": best}
-        meta = {"score": float(scores[best]), "n_candidates": int(scores.size)}
-        return b.carried(Sweep(cands.starts_m[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
+        return b.chosen(cands, best, current, target)
 
 
 class ModelPick(_Wrapped):
@@ -231,7 +228,6 @@ class ModelPick(_Wrapped):
         self.base.observe(before, sweep, after)
 
     def _plan(self, current, target, rng):
-        from planners.heightmap import Sweep
         b = self.base
         cands = b.candidate_set(current, target, rng)
         scores = cands.scores
@@ -241,12 +237,14 @@ class ModelPick(_Wrapped):
             best, pred = b.model_choice(cands, current, target, self.k,
                                         lambda cur, sweep: self.predict(cur, b.carried(sweep, cur, target)))
         self.done += 1
-        b.last_info = {"plan": cands.plan, "candidate_starts_m": cands.starts_m, "candidate_ends_m": cands.ends_m,
-                       "scores": scores, "best": best}
-        meta = {"score": float(scores[best]), "n_candidates": int(scores.size)}
-        if pred is not None:
-            meta["predicted_emd_mm"] = pred
-        return b.carried(Sweep(cands.starts_m[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
+        return b.chosen(cands, best, current, target, **({} if pred is None else {"predicted_emd_mm": pred}))
+
+
+def wall_gaps_m(points_m: np.ndarray, walls_m) -> np.ndarray:
+    """Each point's distance (m) to the nearest wall of ``walls_m = (x0, x1, y0, y1)``."""
+    x0, x1, y0, y1 = walls_m
+    p = np.asarray(points_m)
+    return np.minimum.reduce([p[:, 0] - x0, x1 - p[:, 0], p[:, 1] - y0, y1 - p[:, 1]])
 
 
 class RingPick(_Wrapped):
@@ -272,12 +270,8 @@ class RingPick(_Wrapped):
         starts, ends = self._candidates(plan, delta_min, rng, workspace_m)
         if self.n <= 0 or workspace_m is None:
             return starts, ends
-        x0, x1, y0, y1 = workspace_m
-        res = self._res
-        xy = plan.src_xy_m
-        gap = np.minimum.reduce([xy[:, 0] - x0, x1 - xy[:, 0], xy[:, 1] - y0, y1 - xy[:, 1]])
-        lengths = plan.edge_lengths_m
-        ring = np.flatnonzero((gap < res) & (lengths >= delta_min))
+        ring = np.flatnonzero((wall_gaps_m(plan.src_xy_m, workspace_m) < self._res)
+                              & (plan.edge_lengths_m >= delta_min))
         if ring.size == 0:
             return starts, ends
         p = plan.mass[ring] / plan.mass[ring].sum()
@@ -285,7 +279,6 @@ class RingPick(_Wrapped):
         return np.concatenate([starts, s2]), np.concatenate([ends, e2])
 
     def _plan(self, current, target, rng):
-        from planners.heightmap import Sweep
         from planners.ours import distinct_starts
         b = self.base
         self._res = current.resolution_m
@@ -293,20 +286,15 @@ class RingPick(_Wrapped):
         scores = cands.scores
         order = np.argsort(-scores, kind="stable")
         pool = distinct_starts(order, cands.starts_m, self.k)
-        x0, x1, y0, y1 = b.workspace_for(current)
         st = cands.starts_m
-        gap = np.minimum.reduce([st[:, 0] - x0, x1 - st[:, 0], st[:, 1] - y0, y1 - st[:, 1]])
+        gap = wall_gaps_m(st, b.workspace_for(current))
         at_wall = order[gap[order] < current.resolution_m + b.width_m / 2]
         for i in distinct_starts(at_wall, st, self.r):
             if i not in pool:
                 pool.append(i)
         best, pred = b.model_choice(cands, current, target, margin=self.margin, pool=pool)
-        j = pool.index(best)
-        b.last_info = {"plan": cands.plan, "candidate_starts_m": st, "candidate_ends_m": cands.ends_m,
-                       "scores": scores, "best": best}
-        meta = {"score": float(scores[best]), "n_candidates": int(scores.size), "predicted_emd_mm": pred,
-                "ring_pick": bool(j >= min(self.k, len(pool)) or gap[best] < current.resolution_m + b.width_m / 2)}
-        return b.carried(Sweep(st[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
+        ring_pick = pool.index(best) >= min(self.k, len(pool)) or gap[best] < current.resolution_m + b.width_m / 2
+        return b.chosen(cands, best, current, target, predicted_emd_mm=pred, ring_pick=bool(ring_pick))
 
 
 class EndOffWall(_Wrapped):
@@ -320,15 +308,13 @@ class EndOffWall(_Wrapped):
 
     def _plan(self, current, target, rng):
         from dataclasses import replace
-
-        from planners.heightmap import Sweep
         b = self.base
         cands = b.candidate_set(current, target, rng)
-        x0, x1, y0, y1 = b.workspace_for(current)
-        gap = lambda p: np.minimum.reduce([p[:, 0] - x0, x1 - p[:, 0], p[:, 1] - y0, y1 - p[:, 1]])  # noqa: E731
+        walls = b.workspace_for(current)
         full = target.centres_m()[target.heights_m.ravel() > 0]
         near_target = np.array([bool(np.any(np.linalg.norm(full - e, axis=1) <= self.m)) for e in cands.ends_m])
-        bad = (gap(cands.starts_m) <= self.m) & (gap(cands.ends_m) <= self.m) & ~near_target
+        bad = (wall_gaps_m(cands.starts_m, walls) <= self.m) & (wall_gaps_m(cands.ends_m, walls) <= self.m) \
+            & ~near_target
         if bad.all():
             bad[:] = False
         scores = np.where(bad, -np.inf, cands.scores)
@@ -336,10 +322,7 @@ class EndOffWall(_Wrapped):
         best, meta = int(np.argmax(scores)), {}
         if b._model is not None:
             best, meta["predicted_emd_mm"] = b.model_choice(kept, current, target)
-        b.last_info = {"plan": cands.plan, "candidate_starts_m": cands.starts_m, "candidate_ends_m": cands.ends_m,
-                       "scores": scores, "best": best}
-        meta.update(score=float(scores[best]), n_candidates=int(scores.size), dropped=int(bad.sum()))
-        return b.carried(Sweep(cands.starts_m[best], cands.ends_m[best], b.width_m, meta=meta), current, target)
+        return b.chosen(cands, best, current, target, scores=scores, dropped=int(bad.sum()), **meta)
 
 
 class RatioHandover(_Wrapped):

@@ -32,6 +32,7 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from planners.push_model import push
+from planners.walls import wall_gaps_m
 from tabletop.heightmap import HeightMap, Sweep
 
 __all__ = ["LearnedSweepModel", "features", "region", "DEFAULT_WEIGHTS", "N_FEATURES", "MARGIN_M"]
@@ -106,7 +107,7 @@ def features(heightmap: HeightMap, sweep: Sweep, cells: np.ndarray | None = None
     total = cum[-1]
     x0, x1, y0, y1 = grid.extent_m
     c = xy[cells]
-    wall = np.minimum.reduce([c[:, 0] - x0, x1 - c[:, 0], c[:, 1] - y0, y1 - c[:, 1]])
+    wall = wall_gaps_m(c, grid.extent_m)
     n, t = sweep.direction, sweep.normal
     with np.errstate(divide="ignore"):
         ahead = [(x1 - sweep.end_m[0]) / n[0] if n[0] > 0 else (x0 - sweep.end_m[0]) / n[0] if n[0] < 0 else np.inf,

@@ -15,7 +15,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["footprint_gaps_m", "along_walls"]
+__all__ = ["footprint_gaps_m", "wall_gaps_m", "along_walls"]
+
+
+def wall_gaps_m(points_m: np.ndarray, walls_m) -> np.ndarray:
+    """``(N,)``: each point's distance (m) to the nearest wall of ``walls_m = (x0, x1, y0, y1)``."""
+    x0, x1, y0, y1 = walls_m
+    p = np.asarray(points_m)
+    return np.minimum.reduce([p[:, 0] - x0, x1 - p[:, 0], p[:, 1] - y0, y1 - p[:, 1]])
 
 
 def footprint_gaps_m(starts_m: np.ndarray, ends_m: np.ndarray, width_m: float, walls_m) -> np.ndarray:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from planners.ours import OursPlanner
-from planners.walls import along_walls, footprint_gaps_m
+from planners.walls import along_walls, footprint_gaps_m, wall_gaps_m
 from tabletop.heightmap import keep_blade_inside
 
 
@@ -238,13 +238,6 @@ class ModelPick(_Wrapped):
                                         lambda cur, sweep: self.predict(cur, b.carried(sweep, cur, target)))
         self.done += 1
         return b.chosen(cands, best, current, target, **({} if pred is None else {"predicted_emd_mm": pred}))
-
-
-def wall_gaps_m(points_m: np.ndarray, walls_m) -> np.ndarray:
-    """Each point's distance (m) to the nearest wall of ``walls_m = (x0, x1, y0, y1)``."""
-    x0, x1, y0, y1 = walls_m
-    p = np.asarray(points_m)
-    return np.minimum.reduce([p[:, 0] - x0, x1 - p[:, 0], p[:, 1] - y0, y1 - p[:, 1]])
 
 
 class RingPick(_Wrapped):
